@@ -1,0 +1,91 @@
+//! Uniform cell grid over the container for neighbour search: insert in O(1),
+//! query the 3 x 3 cells around a point. Cell side `>= 2 rmax`, so every disk
+//! that can touch a disk of radius `<= rmax` centred in a cell is found.
+
+const NONE: u32 = u32::MAX;
+
+/// A grid of square cells over `[0, width] x [0, inf)` holding disk indices.
+/// Rows are added as disks are inserted higher up.
+#[derive(Debug, Clone)]
+pub struct Grid {
+    cell: f64,
+    inv_cell: f64,
+    cols: usize,
+    /// First disk of each cell (row-major), `NONE` when empty.
+    head: Vec<u32>,
+    /// Next disk in the same cell, by disk index.
+    next: Vec<u32>,
+}
+
+impl Grid {
+    /// An empty grid for a container of `width` with cells of side `cell`.
+    pub fn new(width: f64, cell: f64) -> Self {
+        let cols = ((width / cell).ceil() as usize).max(1);
+        Grid {
+            cell,
+            inv_cell: 1.0 / cell,
+            cols,
+            head: Vec::new(),
+            next: Vec::new(),
+        }
+    }
+
+    /// A grid holding the points `xy`, indexed by position in the slice.
+    pub fn from_points(width: f64, cell: f64, xy: impl IntoIterator<Item = [f64; 2]>) -> Self {
+        let mut g = Grid::new(width, cell);
+        for (k, p) in xy.into_iter().enumerate() {
+            g.insert(k, p[0], p[1]);
+        }
+        g
+    }
+
+    /// Cell side (m).
+    pub fn cell(&self) -> f64 {
+        self.cell
+    }
+
+    #[inline]
+    fn col_of(&self, x: f64) -> usize {
+        ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1)
+    }
+
+    #[inline]
+    fn row_of(&self, y: f64) -> usize {
+        (y * self.inv_cell).max(0.0) as usize
+    }
+
+    /// Adds disk `k` (indices must be inserted in increasing order) at `(x, y)`.
+    pub fn insert(&mut self, k: usize, x: f64, y: f64) {
+        debug_assert_eq!(k, self.next.len());
+        let (c, r) = (self.col_of(x), self.row_of(y));
+        let needed = (r + 1) * self.cols;
+        if self.head.len() < needed {
+            self.head.resize(needed, NONE);
+        }
+        let cell = r * self.cols + c;
+        self.next.push(self.head[cell]);
+        self.head[cell] = k as u32;
+    }
+
+    /// Calls `f(k)` for every disk in the 3 x 3 cells around `(x, y)`: a
+    /// superset of the disks within one cell side of the point.
+    #[inline]
+    pub fn for_each_near(&self, x: f64, y: f64, mut f: impl FnMut(usize)) {
+        let (c, r) = (self.col_of(x), self.row_of(y));
+        let rows = self.head.len() / self.cols;
+        let (c0, c1) = (c.saturating_sub(1), (c + 1).min(self.cols - 1));
+        let (r0, r1) = (r.saturating_sub(1), (r + 1).min(rows.saturating_sub(1)));
+        if rows == 0 || r0 > r1 {
+            return;
+        }
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                let mut k = self.head[row * self.cols + col];
+                while k != NONE {
+                    f(k as usize);
+                    k = self.next[k as usize];
+                }
+            }
+        }
+    }
+}
