@@ -357,3 +357,25 @@ impl Bed {
         Ok(())
     }
 }
+
+impl Bed {
+    /// The stage-1 contact network from the `supports` of every disk:
+    /// disk-disk pairs `(support, disk)` and disk-wall pairs, each once, in
+    /// placement order.
+    pub fn support_contacts(&self) -> (Vec<(usize, usize)>, Vec<(usize, Wall)>) {
+        let mut pairs = Vec::with_capacity(2 * self.disks.len());
+        let mut walls = Vec::new();
+        for (k, d) in self.disks.iter().enumerate() {
+            for s in d.supports {
+                match s {
+                    Support::Disk(j) => pairs.push((j, k)),
+                    Support::Wall(w) => walls.push((k, w)),
+                }
+            }
+        }
+        pairs.sort_unstable();
+        pairs.dedup();
+        walls.dedup();
+        (pairs, walls)
+    }
+}

@@ -206,3 +206,20 @@ pub fn relax(bed: &Bed, settings: &EquilibriumSettings) -> Result<Equilibrium> {
 pub mod bonded;
 pub mod contact;
 pub mod frictional;
+
+impl Equilibrium {
+    /// The bed with this solution's positions, rotations and contacts, marked
+    /// with `model`. Metrics are left as they were (the pipeline recomputes them).
+    pub fn applied_to(&self, bed: &Bed, model: Model) -> Bed {
+        let mut out = bed.clone();
+        out.model = model;
+        for (k, d) in out.disks.iter_mut().enumerate() {
+            d.x = self.positions[k][0];
+            d.y = self.positions[k][1];
+            d.theta = self.theta.as_ref().map(|t| t[k]);
+        }
+        out.contacts = self.contacts.clone();
+        out.wall_contacts = self.wall_contacts.clone();
+        out
+    }
+}
