@@ -205,7 +205,9 @@ pub fn relax(bed: &Bed, settings: &EquilibriumSettings) -> Result<Equilibrium> {
 
 pub mod bonded;
 pub mod contact;
+pub mod energy;
 pub mod frictional;
+pub mod newton;
 
 impl Equilibrium {
     /// The bed with this solution's positions, rotations and contacts, marked

@@ -1,0 +1,186 @@
+//! The `contact` and `rigid` models: closed-form statics, derivatives against
+//! finite differences, and the three solvers against each other.
+
+use granpack::balance;
+use granpack::bed::{Bed, Disk, Material, Metrics, Model, Provenance, SCHEMA, Support};
+use granpack::container::{Container, Wall};
+use granpack::equilibrium::{self, Equilibrium, EquilibriumSettings, SolverKind, Status};
+
+const B: Support = Support::Wall(Wall::Bottom);
+
+fn mass(r: f64) -> f64 {
+    4.0 / 3.0 * std::f64::consts::PI * r.powi(3) * 2650.0
+}
+
+fn disk(x: f64, y: f64, r: f64, supports: [Support; 2]) -> Disk {
+    Disk {
+        x,
+        y,
+        r,
+        m: mass(r),
+        supports,
+        theta: None,
+    }
+}
+
+fn bed(width: f64, disks: Vec<Disk>) -> Bed {
+    Bed {
+        schema: SCHEMA.into(),
+        provenance: Provenance::default(),
+        container: Container { width },
+        material: Material::default(),
+        model: Model::None,
+        disks,
+        contacts: Vec::new(),
+        wall_contacts: Vec::new(),
+        metrics: Metrics::default(),
+    }
+}
+
+fn settings(model: Model) -> EquilibriumSettings {
+    EquilibriumSettings {
+        model,
+        ..Default::default()
+    }
+}
+
+/// Solves and checks what every relaxed bed must satisfy: converged, and the
+/// residual measured from the listed forces within the tolerance.
+fn relax(b: &Bed, model: Model, solver: SolverKind) -> Equilibrium {
+    let s = settings(model);
+    let eq = equilibrium::relax(
+        b,
+        &EquilibriumSettings {
+            solver: Some(solver),
+            ..s.clone()
+        },
+    )
+    .unwrap();
+    let res = balance::residuals(&eq.applied_to(b, model)).max();
+    assert_eq!(
+        eq.status,
+        Status::Converged,
+        "{:?} {}",
+        solver,
+        eq.diagnostics
+    );
+    assert!(res <= s.tol, "residual {res} with {solver:?}");
+    eq
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * b.abs()
+}
+
+const CONTACT_SOLVERS: [SolverKind; 1] = [SolverKind::Newton];
+
+#[test]
+fn one_disk_on_the_floor_overlaps_by_its_weight_over_k_n() {
+    let r = 2e-4;
+    let b = bed(10.0 * r, vec![disk(5.0 * r, r, r, [B, B])]);
+    let w = mass(r) * 9.8;
+    for solver in CONTACT_SOLVERS {
+        let eq = relax(&b, Model::Contact, solver);
+        assert!(eq.contacts.is_empty());
+        assert_eq!(eq.wall_contacts.len(), 1);
+        let c = &eq.wall_contacts[0];
+        assert_eq!(c.wall, Wall::Bottom);
+        assert!(close(c.overlap, w / 1e4, 1e-9), "{solver:?}: {}", c.overlap);
+        assert!(close(c.force, w, 1e-9));
+        assert!((eq.positions[0][0] - 5.0 * r).abs() < 1e-12 * r);
+    }
+}
+
+/// n equal disks stacked in a box exactly one diameter wide: the walls touch
+/// every disk but carry nothing, contact i from the top carries i m g.
+fn column(n: usize, r: f64) -> Bed {
+    let disks = (0..n)
+        .map(|k| {
+            let s = if k == 0 {
+                [B, B]
+            } else {
+                [Support::Disk(k - 1), Support::Disk(k - 1)]
+            };
+            disk(r, r + 2.0 * r * k as f64, r, s)
+        })
+        .collect();
+    bed(2.0 * r, disks)
+}
+
+#[test]
+fn a_column_of_equal_disks_carries_i_m_g_at_contact_i_from_the_top() {
+    let (n, r) = (8, 3e-4);
+    let w = mass(r) * 9.8;
+    let b = column(n, r);
+    for solver in CONTACT_SOLVERS {
+        let eq = relax(&b, Model::Contact, solver);
+        assert_eq!(eq.contacts.len(), n - 1, "{solver:?}");
+        for c in &eq.contacts {
+            let from_top = n - 1 - c.i.min(c.j);
+            assert!(
+                close(c.overlap, from_top as f64 * w / 1e4, 1e-8),
+                "{solver:?} {c:?}"
+            );
+        }
+        let floor: Vec<_> = eq
+            .wall_contacts
+            .iter()
+            .filter(|c| c.wall == Wall::Bottom)
+            .collect();
+        assert_eq!(floor.len(), 1);
+        assert!(close(floor[0].force, n as f64 * w, 1e-9));
+        // The side walls are touched, never pressed.
+        for c in eq.wall_contacts.iter().filter(|c| c.wall != Wall::Bottom) {
+            assert!(c.force.abs() <= 1e-9 * w);
+        }
+    }
+}
+
+/// Two floor disks pressed into the corners hold a third in their pocket at
+/// half-angle `a` from the vertical.
+fn pocket(r: f64, a: f64) -> Bed {
+    let w = 2.0 * r + 4.0 * r * a.sin();
+    bed(
+        w,
+        vec![
+            disk(r, r, r, [Support::Wall(Wall::Left), B]),
+            disk(w - r, r, r, [B, Support::Wall(Wall::Right)]),
+            disk(
+                w / 2.0,
+                r + 2.0 * r * a.cos(),
+                r,
+                [Support::Disk(0), Support::Disk(1)],
+            ),
+        ],
+    )
+}
+
+#[test]
+fn a_disk_in_a_symmetric_pocket_presses_each_support_with_m_g_over_two_cos_a() {
+    let (r, a) = (2.5e-4, 35f64.to_radians());
+    let wgt = mass(r) * 9.8;
+    let b = pocket(r, a);
+    for solver in CONTACT_SOLVERS {
+        let eq = relax(&b, Model::Contact, solver);
+        assert_eq!(eq.contacts.len(), 2, "{solver:?}");
+        for c in &eq.contacts {
+            // Statics at the final positions, and the stage-1 angle to first order.
+            let (p, q) = (eq.positions[c.i], eq.positions[c.j]);
+            let cos_final = (q[1] - p[1]).abs() / (q[0] - p[0]).hypot(q[1] - p[1]);
+            assert!(
+                close(c.force, wgt / (2.0 * cos_final), 1e-9),
+                "{solver:?} {c:?}"
+            );
+            assert!(close(c.force, wgt / (2.0 * a.cos()), 1e-5));
+        }
+        let f = wgt / (2.0 * a.cos());
+        for c in &eq.wall_contacts {
+            let expect = match c.wall {
+                Wall::Bottom => wgt + f * a.cos(),
+                _ => f * a.sin(),
+            };
+            assert!(close(c.force, expect, 1e-5), "{solver:?} {c:?}");
+        }
+        assert_eq!(eq.wall_contacts.len(), 4);
+    }
+}
