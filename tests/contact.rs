@@ -72,7 +72,7 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs()
 }
 
-const CONTACT_SOLVERS: [SolverKind; 1] = [SolverKind::Newton];
+const CONTACT_SOLVERS: [SolverKind; 3] = [SolverKind::Newton, SolverKind::Qp, SolverKind::Lbfgs];
 
 #[test]
 fn one_disk_on_the_floor_overlaps_by_its_weight_over_k_n() {

@@ -38,14 +38,10 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     }
     match (model, solver) {
         (Model::Contact, SolverKind::Newton) => Ok(solve_newton(bed, settings)),
-        _ => Err(Error::setting(
-            "--solver",
-            format!(
-                "{} is not built yet for model {}",
-                solver.name(),
-                model.name()
-            ),
-        )),
+        (Model::Contact, SolverKind::Lbfgs) => Ok(super::lbfgs::solve_contact(bed, settings)),
+        (Model::Contact, SolverKind::Qp) => Ok(super::sqp::solve_contact(bed, settings)),
+        (Model::Rigid, SolverKind::Qp) => Ok(super::sqp::solve_rigid(bed, settings)),
+        _ => unreachable!("checked against allowed_for above"),
     }
 }
 

@@ -298,6 +298,23 @@ impl Energy {
         }
     }
 
+    /// Candidate pairs at `u` for a step that moves no disk by more than
+    /// `reach`: every pair closer than `R_i + R_j + 2 reach` (contact model).
+    pub fn candidates(&self, u: &[f64], reach: f64) -> Vec<(usize, usize)> {
+        self.build_list(u, 2.0 * reach);
+        let v = self.verlet.borrow();
+        v.pairs
+            .iter()
+            .map(|&(i, j)| (i as usize, j as usize))
+            .collect()
+    }
+
+    /// Wall overlap of disk `i` at `u` and the derivative direction
+    /// `d overlap / d u_i` (a unit vector pointing into the wall).
+    pub fn wall_term(&self, u: &[f64], i: usize, w: Wall) -> (f64, [f64; 2]) {
+        self.wall_overlap(u, i, w, [0.0; 2])
+    }
+
     /// Wall overlap in displacement form (stage-1 overlap minus the move).
     #[inline]
     fn wall_overlap(&self, u: &[f64], i: usize, w: Wall, _p: [f64; 2]) -> (f64, [f64; 2]) {

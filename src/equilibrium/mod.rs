@@ -207,7 +207,9 @@ pub mod bonded;
 pub mod contact;
 pub mod energy;
 pub mod frictional;
+pub mod lbfgs;
 pub mod newton;
+pub mod sqp;
 
 impl Equilibrium {
     /// The bed with this solution's positions, rotations and contacts, marked

@@ -1,0 +1,517 @@
+//! Sequential QPs in Clarabel for the `contact` model and its rigid limit.
+//!
+//! Each outer step linearises the overlaps about the current displacements
+//! `u` and solves, for the step `du` under a box trust region `|du_k| <= D`,
+//!
+//! * contact: `min sum_c k/2 s_c^2 + sum_i m_i g du_iy` s.t. `s_c >= 0`,
+//!   `s_c >= o_c - n_c.(du_j - du_i)` (walls: `s >= o + e.du_i`), so that
+//!   `s = max(0, linearised overlap)` at the optimum;
+//! * rigid: `min sum_i m_i g du_iy + eps/2 |du|^2` s.t. `o_c - n_c.(du_j - du_i) <= 0`.
+//!   The small proximal term makes each step well posed (a free disk's
+//!   sideways position is otherwise arbitrary); it vanishes at the fixed point.
+//!
+//! Candidate pairs are every pair within `R_i + R_j + 2 sqrt(2) D` of each other, so no
+//! contact can appear unseen inside the trust region. Variables are scaled
+//! (lengths by `L = mean(m) g / k_n`, or the mean radius for rigid; forces by
+//! the mean weight) so the QP data are O(1).
+//!
+//! Rigid forces. With `s = 0` the forces are the multipliers of the
+//! non-penetration rows. Clarabel's multipliers are accurate to its
+//! tolerance, ~1e-8 of the mean weight, which does not meet a 1e-9 residual;
+//! so, once the steps have stopped, the forces are recomputed on the QP's
+//! active set (rows whose multiplier exceeds 1e-9 of the largest) as the
+//! weighted least-squares solution of the balance of every disk with the
+//! normals of the *final* positions. Listed `force` is that value (N, >= 0
+//! checked); `overlap` is from the final positions and is <= 0 up to the
+//! second-order error of the last linearisation (reported).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
+use serde_json::json;
+
+use super::contact::finish;
+use super::energy::Energy;
+use super::newton::{Factoriser, max_move};
+use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
+use crate::bed::{Bed, Contact, Model, WallContact};
+use crate::container::Wall;
+
+/// A linearised term: disk pair or disk-wall, with its current overlap and normal.
+#[derive(Debug, Clone, Copy)]
+enum Term {
+    Pair {
+        i: usize,
+        j: usize,
+        o: f64,
+        n: [f64; 2],
+    },
+    Wall {
+        i: usize,
+        w: Wall,
+        o: f64,
+        dir: [f64; 2],
+    },
+}
+
+/// Terms that can become active within a move of `reach` of every disk.
+fn terms(e: &Energy, u: &[f64], reach: f64) -> Vec<Term> {
+    let mut t = Vec::new();
+    for (i, j) in e.candidates(u, reach) {
+        let (d, l, o) = e.pair_geometry(u, i, j);
+        t.push(Term::Pair {
+            i,
+            j,
+            o,
+            n: [d[0] / l, d[1] / l],
+        });
+    }
+    for i in 0..e.n() {
+        for w in Wall::ALL {
+            let (o, dir) = e.wall_term(u, i, w);
+            if o > -2.0 * reach {
+                t.push(Term::Wall { i, w, o, dir });
+            }
+        }
+    }
+    t
+}
+
+struct Qp {
+    /// Step, in metres.
+    du: Vec<f64>,
+    /// Multipliers of the linearised overlap rows (N), one per term.
+    force: Vec<f64>,
+    status: SolverStatus,
+    iterations: u32,
+}
+
+/// Builds and solves one QP. `len` is the length unit, `fscale` the force
+/// unit; `rigid` selects s = 0.
+fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: bool) -> Qp {
+    let n = e.n();
+    let nu = 2 * n;
+    let ns = if rigid { 0 } else { t.len() };
+    let nv = nu + ns;
+    // Objective.
+    let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
+    if rigid {
+        for k in 0..nu {
+            pi.push(k);
+            pj.push(k);
+            pv.push(1e-3);
+        }
+    } else {
+        for k in 0..ns {
+            pi.push(nu + k);
+            pj.push(nu + k);
+            pv.push(1.0);
+        }
+    }
+    // With lengths in `len` and forces in `fscale`, the energy unit is
+    // fscale * len; k s^2 / 2 becomes (k len / fscale) s~^2 / 2 = s~^2 / 2 for contact.
+    let mut q = vec![0.0; nv];
+    for i in 0..n {
+        q[2 * i + 1] = e.m[i] * e.g / fscale;
+    }
+    let p = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
+    // Constraints A z <= b.
+    let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut row = 0;
+    for (k, term) in t.iter().enumerate() {
+        match *term {
+            Term::Pair { i, j, o, n: nn } => {
+                for a in 0..2 {
+                    ai.push(row);
+                    aj.push(2 * j + a);
+                    av.push(-nn[a]);
+                    ai.push(row);
+                    aj.push(2 * i + a);
+                    av.push(nn[a]);
+                }
+                if !rigid {
+                    ai.push(row);
+                    aj.push(nu + k);
+                    av.push(-1.0);
+                }
+                b.push(-o / len);
+            }
+            Term::Wall { i, o, dir, .. } => {
+                for a in 0..2 {
+                    if dir[a] != 0.0 {
+                        ai.push(row);
+                        aj.push(2 * i + a);
+                        av.push(dir[a]);
+                    }
+                }
+                if !rigid {
+                    ai.push(row);
+                    aj.push(nu + k);
+                    av.push(-1.0);
+                }
+                b.push(-o / len);
+            }
+        }
+        row += 1;
+    }
+    let n_overlap_rows = row;
+    for k in 0..ns {
+        ai.push(row);
+        aj.push(nu + k);
+        av.push(-1.0);
+        b.push(0.0);
+        row += 1;
+    }
+    let box_ = radius / len;
+    for k in 0..nu {
+        for sgn in [1.0, -1.0] {
+            ai.push(row);
+            aj.push(k);
+            av.push(sgn);
+            b.push(box_);
+            row += 1;
+        }
+    }
+    let a = CscMatrix::new_from_triplets(row, nv, ai, aj, av);
+    let cones = [NonnegativeConeT(row)];
+    let settings = DefaultSettingsBuilder::<f64>::default()
+        .verbose(false)
+        .max_iter(200)
+        .tol_gap_abs(1e-10)
+        .tol_gap_rel(1e-10)
+        .tol_feas(1e-10)
+        .tol_ktratio(1e-8)
+        .presolve_enable(false)
+        .build()
+        .expect("valid Clarabel settings");
+    let mut solver = match DefaultSolver::new(&p, &q, &a, &b, &cones, settings) {
+        Ok(s) => s,
+        Err(_) => {
+            return Qp {
+                du: vec![0.0; nu],
+                force: vec![0.0; t.len()],
+                status: SolverStatus::NumericalError,
+                iterations: 0,
+            };
+        }
+    };
+    solver.solve();
+    let sol = &solver.solution;
+    let du = sol.x[..nu].iter().map(|v| v * len).collect();
+    let force = sol.z[..n_overlap_rows].iter().map(|z| z * fscale).collect();
+    Qp {
+        du,
+        force,
+        status: sol.status,
+        iterations: sol.iterations,
+    }
+}
+
+/// Statuses whose iterate is worth trying: the outer acceptance test
+/// (energy or residual decrease) decides, so a QP stopped for lack of
+/// progress at its tight tolerances still moves the bed.
+fn usable(s: SolverStatus) -> bool {
+    matches!(
+        s,
+        SolverStatus::Solved | SolverStatus::AlmostSolved | SolverStatus::InsufficientProgress
+    )
+}
+
+/// Solves the contact model by sequential QPs.
+pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
+    let e = Energy::contact(bed);
+    let n = bed.disks.len();
+    let g = if e.g > 0.0 { e.g } else { 1.0 };
+    let mean_m = e.m.iter().sum::<f64>() / n as f64;
+    let fscale = mean_m * g;
+    let len = fscale / e.k;
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    let radius_max = 0.05 * rmin;
+    let mut radius = radius_max;
+    let target = 0.25 * settings.tol;
+    let max_outer = settings.max_iter.unwrap_or(500);
+    let mut u = vec![0.0; 2 * n];
+    let mut grad = vec![0.0; 2 * n];
+    e.gradient(&u, &mut grad);
+    let mut res = e.residual(&grad);
+    let (mut outer, mut ip_iterations, mut rejected) = (0, 0u64, 0);
+    let mut status = Status::MaxIterations;
+    let mut failure = None;
+    let mut last_qp = None;
+    while outer < max_outer {
+        if res <= target {
+            status = Status::Converged;
+            break;
+        }
+        outer += 1;
+        let t = terms(&e, &u, std::f64::consts::SQRT_2 * radius);
+        let qp = solve_qp(&e, &t, len, fscale, radius, false);
+        ip_iterations += u64::from(qp.iterations);
+        last_qp = Some(format!("{:?}", qp.status));
+        if !usable(qp.status) {
+            failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
+            status = Status::NumericalFailure;
+            break;
+        }
+        let de = e.delta(&u, &qp.du);
+        let trial: Vec<f64> = u.iter().zip(&qp.du).map(|(a, b)| a + b).collect();
+        let mut g1 = vec![0.0; 2 * n];
+        e.gradient(&trial, &mut g1);
+        let res1 = e.residual(&g1);
+        if de <= 0.0 || res1 < res {
+            let at_bound = max_move(&qp.du) > 0.9 * radius;
+            u = trial;
+            grad = g1;
+            res = res1;
+            if at_bound {
+                radius = (2.0 * radius).min(radius_max);
+            }
+        } else {
+            rejected += 1;
+            radius *= 0.25;
+            if radius < 1e-14 * rmin {
+                failure = Some("trust region collapsed".into());
+                status = Status::NumericalFailure;
+                break;
+            }
+        }
+    }
+    let _ = grad;
+    let diag = json!({
+        "outer_steps": outer,
+        "interior_point_iterations": ip_iterations,
+        "rejected_steps": rejected,
+        "trust_radius_m": radius,
+        "last_qp_status": last_qp,
+        "failure": failure,
+    });
+    finish(
+        bed,
+        &e,
+        &u,
+        status,
+        SolverKind::Qp,
+        outer,
+        diag,
+        Model::Contact,
+        settings.tol,
+    )
+}
+
+/// Solves the rigid (non-penetrating, frictionless) limit by sequential LPs
+/// with a proximal term, then polishes the forces (see the module doc).
+pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
+    let e = Energy::contact(bed);
+    let n = bed.disks.len();
+    let g = if e.g > 0.0 { e.g } else { 1.0 };
+    let mean_m = e.m.iter().sum::<f64>() / n as f64;
+    let fscale = mean_m * g;
+    let rmean = e.r.iter().sum::<f64>() / n as f64;
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    let radius_max = 0.05 * rmin;
+    let mut radius = radius_max;
+    let max_outer = settings.max_iter.unwrap_or(500);
+    let mut u = vec![0.0; 2 * n];
+    let (mut outer, mut ip_iterations) = (0, 0u64);
+    let mut status = Status::MaxIterations;
+    let mut failure = None;
+    let mut polished: Option<(Vec<Term>, Vec<f64>, f64)> = None;
+    let mut qp_force_gap = f64::NAN;
+    while outer < max_outer {
+        outer += 1;
+        let t = terms(&e, &u, std::f64::consts::SQRT_2 * radius);
+        let qp = solve_qp(&e, &t, rmean, fscale, radius, true);
+        ip_iterations += u64::from(qp.iterations);
+        if !usable(qp.status) {
+            failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
+            status = Status::NumericalFailure;
+            break;
+        }
+        let step = max_move(&qp.du);
+        u.iter_mut().zip(&qp.du).for_each(|(a, b)| *a += b);
+        if step > 0.9 * radius {
+            radius = (2.0 * radius).min(radius_max);
+        } else {
+            radius = (2.0 * step).clamp(1e-9 * rmin, radius_max);
+        }
+        // Polish on the active set at the new positions; done when it balances.
+        let fmax = qp.force.iter().copied().fold(0.0, f64::max);
+        let active: Vec<(Term, f64)> = t
+            .iter()
+            .zip(&qp.force)
+            .filter(|(_, f)| **f > 1e-9 * fmax)
+            .map(|(t, f)| (*t, *f))
+            .collect();
+        if let Some((ts, lam, res)) = polish(&e, &u, &active) {
+            qp_force_gap = active
+                .iter()
+                .zip(&lam)
+                .map(|((_, f), l)| (f - l).abs())
+                .fold(0.0, f64::max)
+                / fmax.max(f64::MIN_POSITIVE);
+            let ok = res <= 0.25 * settings.tol && lam.iter().all(|l| *l >= 0.0);
+            polished = Some((ts, lam, res));
+            if ok && step <= 1e-10 * rmin {
+                status = Status::Converged;
+                break;
+            }
+        }
+    }
+    let positions: Vec<[f64; 2]> = (0..n).map(|i| e.position(&u, i)).collect();
+    let (mut contacts, mut wall_contacts) = (Vec::new(), Vec::new());
+    let mut worst_overlap: f64 = 0.0;
+    if let Some((ts, lam, _)) = &polished {
+        for (term, f) in ts.iter().zip(lam) {
+            match *term {
+                Term::Pair { i, j, .. } => {
+                    let (_, _, o) = e.pair_geometry(&u, i, j);
+                    worst_overlap = worst_overlap.max(o.abs() / e.r[i].min(e.r[j]));
+                    contacts.push(Contact {
+                        i,
+                        j,
+                        overlap: o,
+                        force: *f,
+                        tangential: 0.0,
+                    });
+                }
+                Term::Wall { i, w, .. } => {
+                    let (o, _) = e.wall_term(&u, i, w);
+                    worst_overlap = worst_overlap.max(o.abs() / e.r[i]);
+                    wall_contacts.push(WallContact {
+                        i,
+                        wall: w,
+                        overlap: o,
+                        force: *f,
+                        tangential: 0.0,
+                    });
+                }
+            }
+        }
+    }
+    // Penetration anywhere (not only among the active pairs).
+    let (pairs, walls) = e.loaded_terms(&u);
+    let max_penetration = pairs
+        .iter()
+        .map(|p| p.2 / e.r[p.0].min(e.r[p.1]))
+        .chain(walls.iter().map(|w| w.2 / e.r[w.0]))
+        .fold(0.0, f64::max);
+    let mut eq = Equilibrium {
+        positions,
+        theta: None,
+        contacts,
+        wall_contacts,
+        status,
+        solver: SolverKind::Qp,
+        iterations: outer,
+        energy: (0..n)
+            .map(|i| e.m[i] * e.g * (e.x0[i][1] + u[2 * i + 1]))
+            .sum(),
+        diagnostics: serde_json::Value::Null,
+    };
+    let residual = crate::balance::residuals(&eq.applied_to(bed, Model::Rigid)).max();
+    if eq.status == Status::Converged && !(residual <= settings.tol) {
+        eq.status = Status::MaxIterations;
+    }
+    eq.diagnostics = json!({
+        "outer_steps": outer,
+        "interior_point_iterations": ip_iterations,
+        "max_residual": residual,
+        "force_meaning": "least-squares balance forces on the QP's active set at the final positions (N)",
+        "qp_multiplier_max_rel_diff": qp_force_gap,
+        "max_abs_overlap_over_r_listed": worst_overlap,
+        "max_penetration_over_r": max_penetration,
+        "failure": failure,
+    });
+    eq
+}
+
+/// Forces on `active` that balance every disk at `u` (weighted least squares,
+/// rows scaled by each disk's weight). Returns the terms re-linearised at `u`,
+/// the forces (N) and the max scaled residual.
+fn polish(e: &Energy, u: &[f64], active: &[(Term, f64)]) -> Option<(Vec<Term>, Vec<f64>, f64)> {
+    let n = e.n();
+    let g = if e.g > 0.0 { e.g } else { 1.0 };
+    let m = active.len();
+    if m == 0 {
+        return None;
+    }
+    // Columns of G: force direction on each disk per unit multiplier.
+    let mut cols: Vec<Vec<(usize, f64)>> = Vec::with_capacity(m);
+    let mut ts = Vec::with_capacity(m);
+    for (term, _) in active {
+        match *term {
+            Term::Pair { i, j, .. } => {
+                let (d, l, o) = e.pair_geometry(u, i, j);
+                let nn = [d[0] / l, d[1] / l];
+                ts.push(Term::Pair { i, j, o, n: nn });
+                let (wi, wj) = (1.0 / (e.m[i] * g), 1.0 / (e.m[j] * g));
+                cols.push(vec![
+                    (2 * i, -nn[0] * wi),
+                    (2 * i + 1, -nn[1] * wi),
+                    (2 * j, nn[0] * wj),
+                    (2 * j + 1, nn[1] * wj),
+                ]);
+            }
+            Term::Wall { i, w, .. } => {
+                let (o, dir) = e.wall_term(u, i, w);
+                ts.push(Term::Wall { i, w, o, dir });
+                let wi = 1.0 / (e.m[i] * g);
+                cols.push(vec![(2 * i, -dir[0] * wi), (2 * i + 1, -dir[1] * wi)]);
+            }
+        }
+    }
+    // Weighted balance W G lam = W (0, m g): the rhs is 1 on every y row.
+    let mut rhs = vec![0.0; 2 * n];
+    for i in 0..n {
+        rhs[2 * i + 1] = 1.0;
+    }
+    // Normal equations G^T G lam = G^T rhs, lower triangle, via a dof -> columns map.
+    let mut by_dof: Vec<Vec<(usize, f64)>> = vec![Vec::new(); 2 * n];
+    for (c, col) in cols.iter().enumerate() {
+        for &(r, v) in col {
+            by_dof[r].push((c, v));
+        }
+    }
+    let mut trip = Vec::new();
+    for entries in &by_dof {
+        for &(a, va) in entries {
+            for &(b, vb) in entries {
+                if a >= b {
+                    trip.push((a, b, va * vb));
+                }
+            }
+        }
+    }
+    let scale = trip.iter().map(|t| t.2.abs()).fold(0.0, f64::max);
+    trip.extend((0..m).map(|c| (c, c, 1e-14 * scale)));
+    let mut lam: Vec<f64> = cols
+        .iter()
+        .map(|col| col.iter().map(|&(r, v)| v * rhs[r]).sum())
+        .collect();
+    Factoriser::default().solve(m, &trip, &mut lam).ok()?;
+    // One step of iterative refinement against the regularisation.
+    let mut resid = rhs.clone();
+    for (c, col) in cols.iter().enumerate() {
+        for &(r, v) in col {
+            resid[r] -= v * lam[c];
+        }
+    }
+    let mut corr: Vec<f64> = cols
+        .iter()
+        .map(|col| col.iter().map(|&(r, v)| v * resid[r]).sum())
+        .collect();
+    Factoriser::default().solve(m, &trip, &mut corr).ok()?;
+    lam.iter_mut().zip(&corr).for_each(|(l, c)| *l += c);
+    let mut resid = rhs;
+    for (c, col) in cols.iter().enumerate() {
+        for &(r, v) in col {
+            resid[r] -= v * lam[c];
+        }
+    }
+    let res = resid
+        .chunks_exact(2)
+        .map(|v| v[0].hypot(v[1]))
+        .fold(0.0, f64::max);
+    Some((ts, lam, res))
+}
