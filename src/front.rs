@@ -86,3 +86,705 @@ impl PackingSettings {
         Ok(())
     }
 }
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use crate::bed::Support;
+use crate::container::Wall;
+use crate::grid::Grid;
+
+/// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
+const LEFT: u32 = 0;
+const BOTTOM: u32 = 1;
+const RIGHT: u32 = 2;
+const FIRST_DISK: u32 = 3;
+const NONE: u32 = u32::MAX;
+
+/// Relative tolerance of every contact and overlap test: `TOL (ri + rj)`.
+pub const TOL: f64 = 1e-9;
+/// Longest walk along the front when looking for the overlapped front entity.
+const MAX_WALK: usize = 256;
+/// Most re-placements of one candidate before the attempt is aborted.
+const MAX_REPLACE: usize = 64;
+/// Most pockets one disk tries before the fallback placement is taken.
+const MAX_ATTEMPTS: usize = 128;
+
+/// Result of stage 1: centres, radii and supports, in placement order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Packing {
+    /// Container width (m).
+    pub width: f64,
+    /// Centres (m).
+    pub xy: Vec<[f64; 2]>,
+    /// Radii (m).
+    pub r: Vec<f64>,
+    /// The two supports of each disk, left first.
+    pub supports: Vec<[Support; 2]>,
+    /// Disks that no pocket could hold under the gravity rules and were put
+    /// at the lowest overlap-free candidate instead (should be 0; reported).
+    pub fallbacks: usize,
+    /// The final front, left to right, as disk indices (walls and bottom left out).
+    pub front: Vec<usize>,
+    /// Disks resting in a valley of the front (supports steeper than repose,
+    /// but no lower pocket to roll into).
+    pub valley: Vec<bool>,
+    /// Counters of what happened during placement (for diagnostics and tuning).
+    pub stats: PackStats,
+}
+
+/// Counters of stage-1 events.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PackStats {
+    /// Pockets tried.
+    pub attempts: usize,
+    /// Re-placements against an overlapped front entity.
+    pub replacements: usize,
+    /// Attempts aborted: overlap with a buried entity.
+    pub buried: usize,
+    /// Attempts aborted: no tangent position.
+    pub no_tangent: usize,
+    /// Roll steps taken.
+    pub rolls: usize,
+    /// Rolls stopped by a reversal of direction.
+    pub reversals: usize,
+    /// Rolls stopped because the next pocket was not lower.
+    pub not_lower: usize,
+    /// Disks that came to rest in a valley.
+    pub valley_rests: usize,
+}
+
+/// A placement of one disk: centre and the two front entities it touches.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    x: f64,
+    y: f64,
+    left: u32,
+    right: u32,
+    /// Held in a local minimum of the front although its supports are steeper than repose.
+    valley: bool,
+}
+
+/// Why a candidate was not taken.
+enum Verdict {
+    Stable,
+    /// Rolls toward the left (-1) or right (+1) neighbouring pocket: the
+    /// support rule fails (`true`) or only the repose rule does (`false`).
+    Roll(i8, bool),
+}
+
+/// Radius source: a fixed list (known `n`) or lazy draws (stop by height).
+pub enum Radii<'a> {
+    /// Radii in placement order.
+    List(&'a [f64]),
+    /// Draw the next radius; `None` means no more disks.
+    Lazy(&'a mut dyn FnMut() -> Result<Option<f64>>),
+}
+
+/// Front state: a doubly linked list of entities over the container.
+struct Front {
+    width: f64,
+    tan_repose: f64,
+    xy: Vec<[f64; 2]>,
+    r: Vec<f64>,
+    supports: Vec<[Support; 2]>,
+    next: Vec<u32>,
+    prev: Vec<u32>,
+    grid: Grid,
+    /// Scratch: entities overlapped by the current candidate.
+    hits: Vec<u32>,
+    valley: Vec<bool>,
+    stats: PackStats,
+}
+
+impl Front {
+    fn new(width: f64, rmax: f64, repose_deg: f64, capacity: usize) -> Self {
+        let mut f = Front {
+            width,
+            tan_repose: if repose_deg >= 90.0 {
+                f64::INFINITY
+            } else {
+                repose_deg.to_radians().tan()
+            },
+            xy: Vec::with_capacity(capacity),
+            r: Vec::with_capacity(capacity),
+            supports: Vec::with_capacity(capacity),
+            next: vec![NONE; 3],
+            prev: vec![NONE; 3],
+            grid: Grid::new(width, 2.0 * rmax),
+            hits: Vec::new(),
+            valley: Vec::with_capacity(capacity),
+            stats: PackStats::default(),
+        };
+        f.next[LEFT as usize] = BOTTOM;
+        f.prev[BOTTOM as usize] = LEFT;
+        f.next[BOTTOM as usize] = RIGHT;
+        f.prev[RIGHT as usize] = BOTTOM;
+        f
+    }
+
+    #[inline]
+    fn disk(e: u32) -> Option<usize> {
+        (e >= FIRST_DISK).then(|| (e - FIRST_DISK) as usize)
+    }
+
+    #[inline]
+    fn on_front(&self, e: u32) -> bool {
+        e == LEFT || self.prev[e as usize] != NONE
+    }
+
+    /// Centre tangent to the entities `a` (left) and `b` (right) on the outer
+    /// side of the front, closed form. `None` when no such centre exists.
+    fn tangent(&self, a: u32, b: u32, r: f64) -> Option<(f64, f64)> {
+        let w = self.width;
+        match (Self::disk(a), Self::disk(b)) {
+            (Some(i), Some(j)) => {
+                let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
+                let (ra, rb) = (self.r[i] + r, self.r[j] + r);
+                let (dx, dy) = (xb - xa, yb - ya);
+                let d2 = dx * dx + dy * dy;
+                let d = d2.sqrt();
+                if d > ra + rb || d < (ra - rb).abs() || d == 0.0 {
+                    return None;
+                }
+                let along = (ra * ra - rb * rb + d2) / (2.0 * d);
+                let h = (ra * ra - along * along).max(0.0).sqrt();
+                let (ex, ey) = (dx / d, dy / d);
+                // The outer side is to the left of a -> b.
+                Some((xa + along * ex - h * ey, ya + along * ey + h * ex))
+            }
+            (None, Some(j)) => {
+                let ([xb, yb], rb) = (self.xy[j], self.r[j] + r);
+                match a {
+                    LEFT => {
+                        let dx = r - xb;
+                        let h2 = rb * rb - dx * dx;
+                        (h2 >= 0.0).then(|| (r, yb + h2.sqrt()))
+                    }
+                    BOTTOM => {
+                        let dy = r - yb;
+                        let h2 = rb * rb - dy * dy;
+                        (h2 >= 0.0).then(|| (xb - h2.sqrt(), r))
+                    }
+                    _ => None,
+                }
+            }
+            (Some(i), None) => {
+                let ([xa, ya], ra) = (self.xy[i], self.r[i] + r);
+                match b {
+                    RIGHT => {
+                        let dx = (w - r) - xa;
+                        let h2 = ra * ra - dx * dx;
+                        (h2 >= 0.0).then(|| (w - r, ya + h2.sqrt()))
+                    }
+                    BOTTOM => {
+                        let dy = r - ya;
+                        let h2 = ra * ra - dy * dy;
+                        (h2 >= 0.0).then(|| (xa + h2.sqrt(), r))
+                    }
+                    _ => None,
+                }
+            }
+            (None, None) => match (a, b) {
+                (LEFT, BOTTOM) => Some((r, r)),
+                (BOTTOM, RIGHT) => Some((w - r, r)),
+                _ => None,
+            },
+        }
+    }
+
+    /// Collects into `self.hits` every entity the disk `(x, y, r)` overlaps,
+    /// except the supports `a` and `b`.
+    fn collect_hits(&mut self, x: f64, y: f64, r: f64, a: u32, b: u32) {
+        self.hits.clear();
+        let tw = TOL * r;
+        if x - r < -tw && a != LEFT && b != LEFT {
+            self.hits.push(LEFT);
+        }
+        if x + r > self.width + tw && a != RIGHT && b != RIGHT {
+            self.hits.push(RIGHT);
+        }
+        if y - r < -tw && a != BOTTOM && b != BOTTOM {
+            self.hits.push(BOTTOM);
+        }
+        let (xy, rr, hits) = (&self.xy, &self.r, &mut self.hits);
+        self.grid.for_each_near(x, y, |k| {
+            let e = k as u32 + FIRST_DISK;
+            if e == a || e == b {
+                return;
+            }
+            let [xk, yk] = xy[k];
+            let s = rr[k] + r;
+            let lim = s - TOL * s;
+            let (dx, dy) = (xk - x, yk - y);
+            if dx * dx + dy * dy < lim * lim {
+                hits.push(e);
+            }
+        });
+    }
+
+    /// Places a disk of radius `r` in pocket `(a, b)`, re-placing it against
+    /// the overlapped front entity nearest along the front until it overlaps
+    /// nothing (Feng, Han & Owen). `None`: overlap with a buried entity, or no
+    /// tangent position.
+    fn resolve(&mut self, r: f64, mut a: u32, mut b: u32) -> Option<Candidate> {
+        for _ in 0..MAX_REPLACE {
+            let Some((x, y)) = self.tangent(a, b, r) else {
+                self.stats.no_tangent += 1;
+                return None;
+            };
+            self.collect_hits(x, y, r, a, b);
+            if self.hits.is_empty() {
+                return Some(Candidate {
+                    x,
+                    y,
+                    left: a,
+                    right: b,
+                    valley: false,
+                });
+            }
+            // Walk outward from the pocket, alternating sides, to the nearest hit on the front.
+            let (mut l, mut rr) = (a, b);
+            let mut found = None;
+            for _ in 0..MAX_WALK {
+                if l != NONE {
+                    l = self.prev[l as usize];
+                    if l != NONE && self.hits.contains(&l) {
+                        found = Some((l, true));
+                        break;
+                    }
+                }
+                if rr != NONE {
+                    rr = self.next[rr as usize];
+                    if rr != NONE && self.hits.contains(&rr) {
+                        found = Some((rr, false));
+                        break;
+                    }
+                }
+                if l == NONE && rr == NONE {
+                    break;
+                }
+            }
+            self.stats.replacements += 1;
+            let Some(found) = found else {
+                self.stats.buried += 1;
+                return None;
+            };
+            match found {
+                (c, true) => a = c,
+                (c, false) => b = c,
+            }
+        }
+        None
+    }
+
+    /// Support rule, then repose rule, for a resolved candidate.
+    fn verdict(&self, c: &Candidate, r: f64) -> Verdict {
+        if c.left == BOTTOM || c.right == BOTTOM {
+            return Verdict::Stable;
+        }
+        let tol = TOL * r;
+        let xl = Self::disk(c.left).map_or(f64::NEG_INFINITY, |i| self.xy[i][0]);
+        let xr = Self::disk(c.right).map_or(f64::INFINITY, |j| self.xy[j][0]);
+        if c.x < xl - tol {
+            return Verdict::Roll(-1, true);
+        }
+        if c.x > xr + tol {
+            return Verdict::Roll(1, true);
+        }
+        if let (Some(i), Some(j)) = (Self::disk(c.left), Self::disk(c.right)) {
+            let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
+            let rise = (yb - ya).abs();
+            if rise > self.tan_repose * (xb - xa) + TOL * (self.r[i] + self.r[j]) {
+                return Verdict::Roll(if ya > yb { 1 } else { -1 }, false);
+            }
+        }
+        Verdict::Stable
+    }
+
+    /// Tries pocket `(a, b)` for radius `r`, rolling down the front as the
+    /// gravity rules demand. A disk that cannot roll lower (a reversal of
+    /// direction, or the next pocket is not lower) rests where it is if its
+    /// centre lies between its supports: it sits in a valley of the front.
+    /// `Err` carries the last overlap-free candidate (for the fallback).
+    fn attempt(&mut self, r: f64, a: u32, b: u32) -> Result<Candidate, Option<Candidate>> {
+        self.stats.attempts += 1;
+        let mut cur = self.resolve(r, a, b).ok_or(None)?;
+        let mut dir = 0i8;
+        let in_valley = |mut c: Candidate, support_fails: bool| {
+            if support_fails {
+                Err(Some(c))
+            } else {
+                c.valley = true;
+                Ok(c)
+            }
+        };
+        for _ in 0..self.xy.len() + 3 {
+            let (d, support_fails) = match self.verdict(&cur, r) {
+                Verdict::Stable => return Ok(cur),
+                Verdict::Roll(d, s) => (d, s),
+            };
+            if dir != 0 && d != dir {
+                self.stats.reversals += 1;
+                return in_valley(cur, support_fails);
+            }
+            dir = d;
+            let (na, nb) = if d < 0 {
+                (self.prev[cur.left as usize], cur.left)
+            } else {
+                (cur.right, self.next[cur.right as usize])
+            };
+            if na == NONE || nb == NONE {
+                return in_valley(cur, support_fails);
+            }
+            self.stats.rolls += 1;
+            match self.resolve(r, na, nb) {
+                Some(n) if n.y < cur.y => cur = n,
+                _ => {
+                    self.stats.not_lower += 1;
+                    return in_valley(cur, support_fails);
+                }
+            }
+        }
+        Err(Some(cur))
+    }
+
+    /// Adds the disk at candidate `c`, removing the front span it hides. Returns its entity id.
+    fn commit(&mut self, c: &Candidate, r: f64) -> u32 {
+        let k = self.xy.len();
+        let e = k as u32 + FIRST_DISK;
+        let mut s = self.next[c.left as usize];
+        while s != c.right {
+            let n = self.next[s as usize];
+            self.prev[s as usize] = NONE;
+            self.next[s as usize] = NONE;
+            s = n;
+        }
+        self.next.push(c.right);
+        self.prev.push(c.left);
+        self.next[c.left as usize] = e;
+        self.prev[c.right as usize] = e;
+        self.xy.push([c.x, c.y]);
+        self.r.push(r);
+        let sup = |e: u32| match e {
+            LEFT => Support::Wall(Wall::Left),
+            RIGHT => Support::Wall(Wall::Right),
+            BOTTOM => Support::Wall(Wall::Bottom),
+            d => Support::Disk((d - FIRST_DISK) as usize),
+        };
+        self.supports.push([sup(c.left), sup(c.right)]);
+        self.valley.push(c.valley);
+        self.stats.valley_rests += c.valley as usize;
+        self.grid.insert(k, c.x, c.y);
+        e
+    }
+
+    /// Priority of a pocket: landing height of the reference radius.
+    fn key(&self, a: u32, b: u32, r_ref: f64) -> f64 {
+        self.tangent(a, b, r_ref).map_or(f64::INFINITY, |(_, y)| y)
+    }
+}
+
+/// Heap entry ordered by landing height, then by entity ids (deterministic ties).
+type Entry = Reverse<(u64, u32, u32)>;
+
+fn from_order_key(k: u64) -> f64 {
+    f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
+}
+
+fn order_key(y: f64) -> u64 {
+    // Monotone map of finite non-negative-or-negative f64 onto u64.
+    let b = y.to_bits();
+    if b >> 63 == 1 { !b } else { b | (1 << 63) }
+}
+
+/// Runs stage 1 for `radii` in a container of `width`.
+///
+/// # Errors
+/// [`Error::Placement`] if some disk has no overlap-free position at all (it
+/// does not fit the container), or an error from a lazy radius source.
+///
+/// # Runtime
+/// `O(N log F)` with `F` the front length (~`sqrt N` for a square bed): each
+/// disk costs a few closed-form placements and grid queries of 3 x 3 cells.
+pub fn pack(
+    width: f64,
+    rmax: f64,
+    radii: Radii<'_>,
+    settings: &PackingSettings,
+    r_ref: f64,
+) -> Result<Packing> {
+    let capacity = match &radii {
+        Radii::List(r) => r.len(),
+        Radii::Lazy(_) => 1024,
+    };
+    let mut f = Front::new(width, rmax, settings.repose_deg, capacity);
+    let mut next_radius: Box<dyn FnMut(usize) -> Result<Option<f64>> + '_> = match radii {
+        Radii::List(list) => Box::new(move |k| Ok(list.get(k).copied())),
+        Radii::Lazy(draw) => Box::new(move |_| draw()),
+    };
+    let height = settings.height.unwrap_or(f64::INFINITY);
+    let mut fallbacks = 0;
+    match settings.order {
+        Order::Lowest => {
+            let mut heap: BinaryHeap<Entry> = BinaryHeap::new();
+            let push = |heap: &mut BinaryHeap<Entry>, f: &Front, a: u32, b: u32| {
+                heap.push(Reverse((order_key(f.key(a, b, r_ref)), a, b)));
+            };
+            push(&mut heap, &f, LEFT, BOTTOM);
+            push(&mut heap, &f, BOTTOM, RIGHT);
+            let mut set_aside: Vec<Entry> = Vec::new();
+            'disks: while let Some(r) = next_radius(f.xy.len())? {
+                let mut best: Option<Candidate> = None;
+                let mut placed = None;
+                for _ in 0..MAX_ATTEMPTS {
+                    let Some(entry) = heap.pop() else { break };
+                    let Reverse((_, a, b)) = entry;
+                    if !f.on_front(a) || f.next[a as usize] != b {
+                        continue; // stale
+                    }
+                    match f.attempt(r, a, b) {
+                        Ok(c) if c.y + r > height => {
+                            // Too high for the bed: this pocket is full for good.
+                            continue;
+                        }
+                        Ok(c) => {
+                            // The pocket stays queued if the disk rolled away from it.
+                            set_aside.push(entry);
+                            placed = Some(c);
+                            break;
+                        }
+                        Err(c) => {
+                            if let Some(c) = c
+                                && c.y + r <= height
+                                && best.is_none_or(|b| c.y < b.y)
+                            {
+                                best = Some(c);
+                            }
+                            // Re-queue one disk height above where the disk got stuck, so an
+                            // unstable pocket does not swallow every following disk; it comes
+                            // back once its surroundings have risen.
+                            let Reverse((key, ..)) = entry;
+                            let stuck = c.map_or(f64::NEG_INFINITY, |c| c.y);
+                            let raised = from_order_key(key).max(stuck) + r;
+                            set_aside.push(Reverse((order_key(raised), a, b)));
+                        }
+                    }
+                }
+                let c = match (placed, best) {
+                    (Some(c), _) => c,
+                    (None, Some(c)) => {
+                        fallbacks += 1;
+                        c
+                    }
+                    (None, None) if settings.height.is_some() => break 'disks,
+                    (None, None) => {
+                        return Err(Error::Placement(format!(
+                            "disk {} (radius {r}) has no overlap-free position in the container",
+                            f.xy.len()
+                        )));
+                    }
+                };
+                let e = f.commit(&c, r);
+                for entry in set_aside.drain(..) {
+                    let Reverse((_, a, b)) = entry;
+                    if f.on_front(a) && f.next[a as usize] == b {
+                        heap.push(entry);
+                    }
+                }
+                push(&mut heap, &f, c.left, e);
+                push(&mut heap, &f, e, c.right);
+            }
+        }
+        Order::Sweep => {
+            let mut cursor = LEFT;
+            'disks: while let Some(r) = next_radius(f.xy.len())? {
+                let mut best: Option<Candidate> = None;
+                let mut placed = None;
+                let limit = MAX_ATTEMPTS.max(2 * f.xy.len() + 4);
+                for _ in 0..limit {
+                    if cursor == RIGHT || !f.on_front(cursor) {
+                        cursor = LEFT;
+                    }
+                    let (a, b) = (cursor, f.next[cursor as usize]);
+                    let at_right_end = b == RIGHT;
+                    match f.attempt(r, a, b) {
+                        Ok(c) if c.y + r <= height => {
+                            placed = Some((c, at_right_end));
+                            break;
+                        }
+                        Ok(_) => {}
+                        Err(c) => {
+                            if let Some(c) = c
+                                && c.y + r <= height
+                                && best.is_none_or(|b| c.y < b.y)
+                            {
+                                best = Some(c);
+                            }
+                        }
+                    }
+                    cursor = if at_right_end { LEFT } else { b };
+                }
+                let (c, at_right_end) = match (placed, best) {
+                    (Some(p), _) => p,
+                    (None, Some(c)) => {
+                        fallbacks += 1;
+                        (c, false)
+                    }
+                    (None, None) if settings.height.is_some() => break 'disks,
+                    (None, None) => {
+                        return Err(Error::Placement(format!(
+                            "disk {} (radius {r}) has no overlap-free position in the container",
+                            f.xy.len()
+                        )));
+                    }
+                };
+                let e = f.commit(&c, r);
+                // Continue right of the new disk; after the right wall, restart at the left.
+                cursor = if at_right_end || c.right == RIGHT {
+                    LEFT
+                } else {
+                    e
+                };
+            }
+        }
+    }
+    let mut front = Vec::new();
+    let mut e = f.next[LEFT as usize];
+    while e != RIGHT && e != NONE {
+        if let Some(k) = Front::disk(e) {
+            front.push(k);
+        }
+        e = f.next[e as usize];
+    }
+    Ok(Packing {
+        width,
+        front,
+        xy: f.xy,
+        r: f.r,
+        supports: f.supports,
+        fallbacks,
+        valley: f.valley,
+        stats: f.stats,
+    })
+}
+
+impl Packing {
+    /// Checks the stage-1 invariants: every disk inside the container; no two
+    /// disks overlap beyond the tolerance (grid search); each disk's supports
+    /// were placed before it, touch it and hold it (`x_left <= x <= x_right`
+    /// unless the bottom is a support); the repose rule holds for every disk
+    /// not resting in a valley; consecutive front disks touch and the front
+    /// polyline does not cross itself.
+    ///
+    /// # Errors
+    /// A message naming the first violation.
+    pub fn check_invariants(&self, repose_deg: f64) -> std::result::Result<(), String> {
+        let n = self.xy.len();
+        let tan_repose = if repose_deg >= 90.0 {
+            f64::INFINITY
+        } else {
+            repose_deg.to_radians().tan()
+        };
+        let slack = 100.0 * TOL;
+        let rmax = self.r.iter().copied().fold(0.0, f64::max);
+        for k in 0..n {
+            let ([x, y], r) = (self.xy[k], self.r[k]);
+            if x - r < -slack * r || x + r > self.width + slack * r || y - r < -slack * r {
+                return Err(format!("disk {k} is outside the container"));
+            }
+        }
+        let grid = Grid::from_points(self.width, 2.0 * rmax, self.xy.iter().copied());
+        for k in 0..n {
+            let ([x, y], r) = (self.xy[k], self.r[k]);
+            let mut bad = None;
+            grid.for_each_near(x, y, |j| {
+                if j != k {
+                    let s = r + self.r[j];
+                    let d = (self.xy[j][0] - x).hypot(self.xy[j][1] - y);
+                    if d < s * (1.0 - slack) {
+                        bad = Some(j);
+                    }
+                }
+            });
+            if let Some(j) = bad {
+                return Err(format!("disks {k} and {j} overlap"));
+            }
+            let gap = |s: Support| match s {
+                Support::Disk(j) => (self.xy[j][0] - x).hypot(self.xy[j][1] - y) - (r + self.r[j]),
+                Support::Wall(Wall::Left) => x - r,
+                Support::Wall(Wall::Right) => self.width - x - r,
+                Support::Wall(Wall::Bottom) => y - r,
+            };
+            for s in self.supports[k] {
+                if let Support::Disk(j) = s
+                    && j >= k
+                {
+                    return Err(format!("disk {k} rests on disk {j}, placed later"));
+                }
+                if gap(s).abs() > slack * (r + rmax) {
+                    return Err(format!(
+                        "disk {k} does not touch its support {s:?} (gap {})",
+                        gap(s)
+                    ));
+                }
+            }
+            let [a, b] = self.supports[k];
+            if a == Support::Wall(Wall::Bottom) || b == Support::Wall(Wall::Bottom) {
+                continue;
+            }
+            let xs = |s: Support, wall: f64| {
+                if let Support::Disk(j) = s {
+                    self.xy[j][0]
+                } else {
+                    wall
+                }
+            };
+            let (xl, xr) = (xs(a, f64::NEG_INFINITY), xs(b, f64::INFINITY));
+            if x < xl - slack * r || x > xr + slack * r {
+                return Err(format!(
+                    "disk {k} is not held: x = {x} outside its supports [{xl}, {xr}]"
+                ));
+            }
+            if let (Support::Disk(i), Support::Disk(j)) = (a, b)
+                && !self.valley[k]
+            {
+                let rise = (self.xy[j][1] - self.xy[i][1]).abs();
+                let run = self.xy[j][0] - self.xy[i][0];
+                if rise > tan_repose * run + slack * (self.r[i] + self.r[j]) {
+                    return Err(format!(
+                        "disk {k} breaks the repose rule: supports {i}, {j} inclined {:.2} deg",
+                        rise.atan2(run).to_degrees()
+                    ));
+                }
+            }
+        }
+        for w in self.front.windows(2) {
+            let (i, j) = (w[0], w[1]);
+            let d = (self.xy[j][0] - self.xy[i][0]).hypot(self.xy[j][1] - self.xy[i][1]);
+            if (d - self.r[i] - self.r[j]).abs() > slack * (self.r[i] + self.r[j]) {
+                return Err(format!(
+                    "front disks {i} and {j} are adjacent but do not touch"
+                ));
+            }
+        }
+        let seg = |k: usize| (self.xy[self.front[k]], self.xy[self.front[k + 1]]);
+        let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+            (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+        };
+        let m = self.front.len().saturating_sub(1);
+        if m <= 2000 {
+            for s in 0..m {
+                for t in s + 2..m {
+                    let ((p1, p2), (q1, q2)) = (seg(s), seg(t));
+                    let (d1, d2) = (orient(p1, p2, q1), orient(p1, p2, q2));
+                    let (d3, d4) = (orient(q1, q2, p1), orient(q1, q2, p2));
+                    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+                        return Err(format!("the front crosses itself (segments {s} and {t})"));
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -15,9 +15,12 @@ pub mod equilibrium;
 pub mod error;
 pub mod front;
 pub mod grid;
+pub mod io;
+pub mod metrics;
 pub mod pipeline;
 pub mod sizes;
 pub mod units;
+pub mod verify;
 
 pub use bed::{Bed, Contact, Disk, Material, Model, Support, WallContact};
 pub use container::{Container, Wall};

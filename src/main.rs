@@ -1,1 +1,164 @@
-fn main() {}
+//! The `granpack` command: a thin layer over the library. Exit codes: 0
+//! success, 1 `verify` found a violation, 2 bad input, 3 the solver did not
+//! reach its tolerance (the bed is still written, with its status).
+
+mod cli;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+
+use cli::{Cli, Command, GenerateArgs, RenderArgs, VerifyArgs};
+use granpack::equilibrium::Status;
+use granpack::pipeline::GenerateSettings;
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) if !e.use_stderr() => {
+            let _ = e.print();
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            // One line naming the problem (clap's first line), exit 2.
+            let text = e.render().to_string();
+            let line = text
+                .lines()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("invalid arguments");
+            eprintln!("granpack: {}", line.trim_start_matches("error: "));
+            return ExitCode::from(2);
+        }
+    };
+    match run(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("granpack: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<ExitCode> {
+    match cli.command {
+        Command::Generate(args) => generate(&args),
+        Command::Verify(args) => verify(&args),
+        Command::Render(args) => render(&args),
+    }
+}
+
+fn generate(args: &GenerateArgs) -> Result<ExitCode> {
+    let base = match &args.from {
+        Some(path) => {
+            let bed = granpack::io::read_bed(path)?;
+            bed.provenance
+                .settings
+                .with_context(|| format!("{}: records no settings to re-run", path.display()))?
+        }
+        None => GenerateSettings::default(),
+    };
+    let settings = args.apply(base);
+    let mut outs: Vec<PathBuf> = args.out.clone();
+    let svg = match (&args.svg, outs.is_empty()) {
+        (Some(p), _) => Some(p.clone()),
+        (None, true) => Some(PathBuf::from("bed.svg")),
+        (None, false) => None,
+    };
+    if outs.is_empty() {
+        outs.push(PathBuf::from("bed.json"));
+    }
+    for p in outs.iter().chain(svg.iter()) {
+        granpack::io::Format::from_path(p)?;
+    }
+    let (mut bed, status) = granpack::pipeline::generate(&settings, !args.no_timing)?;
+    bed.provenance.command = std::env::args().collect::<Vec<_>>().join(" ");
+    for p in &outs {
+        granpack::io::write_bed(&bed, p)?;
+    }
+    if let Some(p) = &svg {
+        granpack::io::write_atomic(p, |w| {
+            granpack::io::svg::write(&bed, &granpack::io::svg::SvgOptions::default(), w)
+        })?;
+    }
+    if !args.quiet {
+        print_summary(&bed);
+        let written: Vec<_> = outs
+            .iter()
+            .chain(svg.iter())
+            .map(|p| p.display().to_string())
+            .collect();
+        println!("wrote {}", written.join(", "));
+    }
+    Ok(match status {
+        Some(s) if s != Status::Converged => ExitCode::from(3),
+        _ => ExitCode::SUCCESS,
+    })
+}
+
+fn print_summary(bed: &granpack::Bed) {
+    let m = &bed.metrics;
+    let phi = m
+        .packing_fraction
+        .map_or("n/a (bed too small for the window)".to_string(), |p| {
+            format!("{p:.4} (porosity {:.4})", 1.0 - p)
+        });
+    println!(
+        "{} disks, W = {:.5} m, h = {:.5} m, packing fraction {phi}, coordination {:.3}{}",
+        m.n_disks,
+        bed.container.width,
+        m.bed_height,
+        m.coordination_number,
+        m.time_stage1_s
+            .map_or(String::new(), |t| format!(", stage 1 {:.1} ms", t * 1e3))
+    );
+    if let Some(status) = &m.status {
+        println!(
+            "stage 2: {}/{} {status} after {} iterations, max residual {:.2e}, max overlap/r {:.2e}, mean overlap/r {:.2e}{}{}",
+            bed.model.name(),
+            m.solver.as_deref().unwrap_or("?"),
+            m.iterations.unwrap_or(0),
+            m.max_residual.unwrap_or(f64::NAN),
+            m.max_overlap_over_r.unwrap_or(0.0),
+            m.mean_overlap_over_r.unwrap_or(0.0),
+            m.friction_limit_share.map_or(String::new(), |s| format!(
+                ", {:.1} % at the friction limit",
+                100.0 * s
+            )),
+            m.time_stage2_s
+                .map_or(String::new(), |t| format!(", {:.1} ms", t * 1e3))
+        );
+    }
+}
+
+fn verify(args: &VerifyArgs) -> Result<ExitCode> {
+    let bed = granpack::io::read_bed(&args.bed)?;
+    let report =
+        granpack::verify::verify(&bed, &granpack::verify::VerifySettings { tol: args.tol });
+    println!("{}", report.summary());
+    Ok(if report.violations.is_empty() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn render(args: &RenderArgs) -> Result<ExitCode> {
+    let bed = granpack::io::read_bed(&args.bed)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.bed.with_extension("svg"));
+    let opt = granpack::io::svg::SvgOptions {
+        forces: args.forces,
+        ..Default::default()
+    };
+    granpack::io::write_atomic(&out, |w| granpack::io::svg::write(&bed, &opt, w))?;
+    println!("wrote {}", display(&out));
+    Ok(ExitCode::SUCCESS)
+}
+
+fn display(p: &Path) -> String {
+    p.display().to_string()
+}

@@ -67,7 +67,7 @@ impl MaterialSettings {
 }
 
 /// Everything `generate` needs, resolved and serialisable (recorded in every bed).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GenerateSettings {
     /// Seed of the size draws.
@@ -80,4 +80,275 @@ pub struct GenerateSettings {
     pub material: MaterialSettings,
     /// Stage 2.
     pub equilibrium: EquilibriumSettings,
+}
+
+impl Default for GenerateSettings {
+    fn default() -> Self {
+        GenerateSettings {
+            seed: 1,
+            sizes: SizeSettings::default(),
+            packing: PackingSettings::default(),
+            material: MaterialSettings::default(),
+            equilibrium: EquilibriumSettings::default(),
+        }
+    }
+}
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use std::time::Instant;
+
+use crate::bed::{Bed, Disk, Metrics, Model, Provenance, SCHEMA};
+use crate::container::Container;
+use crate::equilibrium::Status;
+use crate::error::Error;
+use crate::front::{Arrange, DEFAULT_N, Radii, TOL};
+use crate::sizes::SizeSampler;
+
+/// Target packing fraction used to size the default container (roughly square bed).
+const DEFAULT_FILL: f64 = 0.82;
+
+/// Largest bed `generate` accepts without asking (memory estimate, see [`estimate_bytes`]).
+pub const MAX_DISKS: usize = 50_000_000;
+
+/// Rough peak memory of a run with `n` disks (bytes): stage 1 plus the stage-2
+/// factorisation, from measured per-disk costs.
+pub fn estimate_bytes(n: usize, model: Model) -> u64 {
+    let per_disk: u64 = match model {
+        Model::None => 200,
+        _ => 2500,
+    };
+    n as u64 * per_disk
+}
+
+/// The radii in placement order, drawn from the size distribution (and
+/// arranged), for a run with a known number of disks.
+fn draw_radii(
+    sampler: &SizeSampler,
+    settings: &GenerateSettings,
+    rng: &mut StdRng,
+) -> Result<Vec<f64>> {
+    let p = &settings.packing;
+    let mut radii = match (p.arrange, sampler.listed()) {
+        (Arrange::File, Some(list)) => {
+            let n = p.n.unwrap_or(list.len());
+            if n > list.len() {
+                return Err(Error::setting(
+                    "--n",
+                    format!("{n} disks asked, the file lists {}", list.len()),
+                ));
+            }
+            list[..n].to_vec()
+        }
+        (Arrange::File, None) => {
+            return Err(Error::setting(
+                "--arrange",
+                "file order needs --dist file:PATH with one radius per line",
+            ));
+        }
+        _ => {
+            let n = p.n.unwrap_or(DEFAULT_N);
+            (0..n)
+                .map(|_| sampler.sample(rng))
+                .collect::<Result<Vec<_>>>()?
+        }
+    };
+    match p.arrange {
+        Arrange::GradedUp => radii.sort_by(|a, b| b.total_cmp(a)),
+        Arrange::GradedDown => radii.sort_by(|a, b| a.total_cmp(b)),
+        Arrange::Random | Arrange::File => {}
+    }
+    Ok(radii)
+}
+
+/// Stage 1 only: draws the sizes and packs them with the gravity advancing
+/// front. The bed has `model: none`, its geometric contacts and metrics.
+///
+/// # Errors
+/// Invalid settings (named), or a disk that fits nowhere.
+pub fn stage1(settings: &GenerateSettings) -> Result<Bed> {
+    stage1_timed(settings).map(|(bed, _)| bed)
+}
+
+/// Draws the sizes and runs the advancing front: the raw stage-1 result
+/// (with the per-disk valley flags and counters that the bed file leaves out).
+///
+/// # Errors
+/// As [`stage1`].
+pub fn stage1_packing(settings: &GenerateSettings) -> Result<crate::front::Packing> {
+    settings.packing.validate()?;
+    settings.material.resolve(settings.packing.repose_deg)?;
+    settings.equilibrium.validate()?;
+    let sampler = SizeSampler::new(&settings.sizes)?;
+    let n_known = settings.packing.n.is_some() || settings.packing.height.is_none();
+    if let Some(n) = settings.packing.n
+        && n > MAX_DISKS
+    {
+        return Err(Error::setting(
+            "--n",
+            format!(
+                "{n} disks would need about {:.1} GB; at most {MAX_DISKS} are accepted",
+                estimate_bytes(n, settings.equilibrium.model) as f64 / 1e9
+            ),
+        ));
+    }
+    let mut rng = StdRng::seed_from_u64(settings.seed);
+    let radii = if n_known {
+        Some(draw_radii(&sampler, settings, &mut rng)?)
+    } else {
+        None
+    };
+    let rmax = radii
+        .as_ref()
+        .map_or(sampler.rmax(), |r| r.iter().copied().fold(0.0, f64::max));
+    let width = match (settings.packing.width, &radii) {
+        (Some(w), _) => w,
+        (None, Some(r)) => {
+            let area: f64 = r.iter().map(|r| std::f64::consts::PI * r * r).sum();
+            (area / DEFAULT_FILL).sqrt().max(4.0 * rmax)
+        }
+        (None, None) => {
+            return Err(Error::setting(
+                "--width",
+                "needed when --height is given without --n",
+            ));
+        }
+    };
+    if width < 2.0 * rmax {
+        return Err(Error::setting(
+            "--width",
+            format!(
+                "container width {width} m is narrower than the largest disk (diameter {} m)",
+                2.0 * rmax
+            ),
+        ));
+    }
+    let r_ref = 0.5 * (sampler.rmin() + rmax.max(sampler.rmin()));
+    let packing = match &radii {
+        Some(r) => crate::front::pack(width, rmax, Radii::List(r), &settings.packing, r_ref)?,
+        None => {
+            let height = settings.packing.height.unwrap_or(f64::INFINITY);
+            let cap =
+                (width * height / (std::f64::consts::PI * sampler.rmin().powi(2)) * 1.5) as usize;
+            if cap > MAX_DISKS {
+                return Err(Error::setting(
+                    "--height",
+                    format!(
+                        "a bed this high could hold ~{cap} disks; at most {MAX_DISKS} are accepted"
+                    ),
+                ));
+            }
+            let mut draw = || sampler.sample(&mut rng).map(Some);
+            crate::front::pack(
+                width,
+                rmax,
+                Radii::Lazy(&mut draw),
+                &settings.packing,
+                r_ref,
+            )?
+        }
+    };
+    Ok(packing)
+}
+
+fn stage1_timed(settings: &GenerateSettings) -> Result<(Bed, f64)> {
+    let material = settings.material.resolve(settings.packing.repose_deg)?;
+    let start = Instant::now();
+    let packing = stage1_packing(settings)?;
+    let width = packing.width;
+    let t1 = start.elapsed().as_secs_f64();
+    let disks = packing
+        .xy
+        .iter()
+        .zip(&packing.r)
+        .zip(&packing.supports)
+        .map(|((xy, &r), s)| Disk {
+            x: xy[0],
+            y: xy[1],
+            r,
+            m: material.mass.mass(r, material.density),
+            supports: *s,
+            theta: None,
+        })
+        .collect();
+    // Record the settings with every default resolved, so the bed documents
+    // itself and `generate --from` reproduces it exactly.
+    let mut resolved = settings.clone();
+    let sampler = SizeSampler::new(&settings.sizes)?;
+    resolved.sizes.rmin = Some(sampler.rmin());
+    resolved.sizes.rmax = Some(sampler.rmax());
+    if settings.packing.height.is_none() {
+        resolved.packing.n = Some(packing.xy.len());
+    }
+    resolved.packing.width = Some(width);
+    resolved.material.k_t = Some(material.k_t);
+    resolved.material.mu = Some(material.mu);
+    resolved.equilibrium.solver = settings.equilibrium.resolved_solver();
+    let mut bed = Bed {
+        schema: SCHEMA.into(),
+        provenance: Provenance {
+            version: env!("CARGO_PKG_VERSION").into(),
+            command: String::new(),
+            seed: settings.seed,
+            settings: Some(resolved),
+        },
+        container: Container { width },
+        material,
+        model: Model::None,
+        disks,
+        contacts: Vec::new(),
+        wall_contacts: Vec::new(),
+        metrics: Metrics::default(),
+    };
+    let (contacts, walls) = crate::metrics::touching(&bed, 10.0 * TOL);
+    bed.contacts = contacts;
+    bed.wall_contacts = walls;
+    bed.metrics = crate::metrics::measure(&bed);
+    bed.metrics.diagnostics =
+        Some(serde_json::json!({ "stage1_fallbacks": packing.fallbacks, "stage1": packing.stats }));
+    Ok((bed, t1))
+}
+
+/// The full pipeline: stage 1, then stage 2 with `settings.equilibrium.model`
+/// (skipped for `none`), metrics and residual. With `timing`, wall-clock
+/// times are recorded in the metrics.
+///
+/// Returns the bed and the stage-2 status (`None` for `model: none`).
+///
+/// # Errors
+/// Invalid settings or a stage-1 failure. A solver that does not converge is
+/// not an error: its status is returned and recorded in the bed.
+pub fn generate(settings: &GenerateSettings, timing: bool) -> Result<(Bed, Option<Status>)> {
+    let (stage1_bed, t1) = stage1_timed(settings)?;
+    let mut bed = stage1_bed;
+    let mut status = None;
+    let mut t2 = None;
+    if settings.equilibrium.model != Model::None {
+        let start = Instant::now();
+        let eq = crate::equilibrium::relax(&bed, &settings.equilibrium)?;
+        t2 = Some(start.elapsed().as_secs_f64());
+        let mut relaxed = eq.applied_to(&bed, settings.equilibrium.model);
+        let res = crate::balance::residuals(&relaxed);
+        let mut m = Metrics {
+            status: Some(eq.status.name().into()),
+            solver: Some(eq.solver.name().into()),
+            iterations: Some(eq.iterations),
+            energy: Some(eq.energy),
+            max_residual: Some(res.max()),
+            mean_residual: Some(res.mean()),
+            ..Metrics::default()
+        };
+        if !eq.diagnostics.is_null() {
+            m.diagnostics = Some(eq.diagnostics.clone());
+        }
+        relaxed.metrics = m;
+        relaxed.metrics = crate::metrics::measure(&relaxed);
+        status = Some(eq.status);
+        bed = relaxed;
+    }
+    if timing {
+        bed.metrics.time_stage1_s = Some(t1);
+        bed.metrics.time_stage2_s = t2;
+    }
+    Ok((bed, status))
 }
