@@ -124,8 +124,9 @@ pub struct Packing {
     /// Disks that no pocket could hold under the gravity rules and were put
     /// at the lowest overlap-free candidate instead (should be 0; reported).
     pub fallbacks: usize,
-    /// The final front, left to right, as disk indices (walls and bottom left out).
-    pub front: Vec<usize>,
+    /// The final front between the side walls, left to right: disks, and the
+    /// bottom while part of it is still uncovered.
+    pub front: Vec<Support>,
     /// Disks resting in a valley of the front (supports steeper than repose,
     /// but no lower pocket to roll into).
     pub valley: Vec<bool>,
@@ -597,20 +598,35 @@ pub fn pack(
             }
         }
         Order::Sweep => {
+            // Pockets in turn along the front. A sweep that always runs left to
+            // right builds a ramp at about the repose angle (measured 33 deg at
+            // N = 5000, restarting at the left wall after the right), so
+            // successive sweeps alternate direction.
+            let mut dir: i8 = 1;
             let mut cursor = LEFT;
+            let mut sweep_x = f64::NEG_INFINITY;
             'disks: while let Some(r) = next_radius(f.xy.len())? {
                 let mut best: Option<Candidate> = None;
                 let mut placed = None;
                 let limit = MAX_ATTEMPTS.max(2 * f.xy.len() + 4);
                 for _ in 0..limit {
-                    if cursor == RIGHT || !f.on_front(cursor) {
-                        cursor = LEFT;
+                    let (start, end) = if dir > 0 {
+                        (LEFT, RIGHT)
+                    } else {
+                        (RIGHT, LEFT)
+                    };
+                    if cursor == end || !f.on_front(cursor) {
+                        cursor = start;
                     }
-                    let (a, b) = (cursor, f.next[cursor as usize]);
-                    let at_right_end = b == RIGHT;
+                    let (a, b) = if dir > 0 {
+                        (cursor, f.next[cursor as usize])
+                    } else {
+                        (f.prev[cursor as usize], cursor)
+                    };
+                    let ahead = if dir > 0 { b } else { a };
                     match f.attempt(r, a, b) {
                         Ok(c) if c.y + r <= height => {
-                            placed = Some((c, at_right_end));
+                            placed = Some((c, ahead));
                             break;
                         }
                         Ok(_) => {}
@@ -623,13 +639,18 @@ pub fn pack(
                             }
                         }
                     }
-                    cursor = if at_right_end { LEFT } else { b };
+                    cursor = ahead;
+                    if cursor == end {
+                        dir = -dir;
+                        cursor = end;
+                        sweep_x = f64::NEG_INFINITY;
+                    }
                 }
-                let (c, at_right_end) = match (placed, best) {
+                let (c, ahead) = match (placed, best) {
                     (Some(p), _) => p,
                     (None, Some(c)) => {
                         fallbacks += 1;
-                        (c, false)
+                        (c, if dir > 0 { c.right } else { c.left })
                     }
                     (None, None) if settings.height.is_some() => break 'disks,
                     (None, None) => {
@@ -639,22 +660,30 @@ pub fn pack(
                         )));
                     }
                 };
-                let e = f.commit(&c, r);
-                // Continue right of the new disk; after the right wall, restart at the left.
-                cursor = if at_right_end || c.right == RIGHT {
-                    LEFT
+                f.commit(&c, r);
+                // Each pocket of the front gets one disk per sweep: continue past the
+                // new disk's support ahead (its own new pockets wait for the next
+                // sweep), or past the pocket tried if the disk rolled back.
+                let along = dir as f64 * c.x;
+                let support_ahead = if dir > 0 { c.right } else { c.left };
+                cursor = if along >= sweep_x || !f.on_front(ahead) {
+                    sweep_x = along;
+                    support_ahead
                 } else {
-                    e
+                    ahead
                 };
+                let end = if dir > 0 { RIGHT } else { LEFT };
+                if cursor == end {
+                    dir = -dir;
+                    sweep_x = f64::NEG_INFINITY;
+                }
             }
         }
     }
     let mut front = Vec::new();
     let mut e = f.next[LEFT as usize];
     while e != RIGHT && e != NONE {
-        if let Some(k) = Front::disk(e) {
-            front.push(k);
-        }
+        front.push(Front::disk(e).map_or(Support::Wall(Wall::Bottom), Support::Disk));
         e = f.next[e as usize];
     }
     Ok(Packing {
@@ -760,7 +789,9 @@ impl Packing {
             }
         }
         for w in self.front.windows(2) {
-            let (i, j) = (w[0], w[1]);
+            let (Support::Disk(i), Support::Disk(j)) = (w[0], w[1]) else {
+                continue;
+            };
             let d = (self.xy[j][0] - self.xy[i][0]).hypot(self.xy[j][1] - self.xy[i][1]);
             if (d - self.r[i] - self.r[j]).abs() > slack * (self.r[i] + self.r[j]) {
                 return Err(format!(
@@ -768,11 +799,31 @@ impl Packing {
                 ));
             }
         }
-        let seg = |k: usize| (self.xy[self.front[k]], self.xy[self.front[k + 1]]);
+        // The front as a polyline of centres; the uncovered bottom as a floor point.
+        let pts: Vec<[f64; 2]> = self
+            .front
+            .iter()
+            .enumerate()
+            .map(|(k, s)| match s {
+                Support::Disk(i) => self.xy[*i],
+                _ => {
+                    let x = |s: Option<&Support>| match s {
+                        Some(Support::Disk(i)) => self.xy[*i][0],
+                        _ => 0.5 * self.width,
+                    };
+                    [
+                        0.5 * (x(k.checked_sub(1).and_then(|p| self.front.get(p)))
+                            + x(self.front.get(k + 1))),
+                        0.0,
+                    ]
+                }
+            })
+            .collect();
+        let seg = |k: usize| (pts[k], pts[k + 1]);
         let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
             (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
         };
-        let m = self.front.len().saturating_sub(1);
+        let m = pts.len().saturating_sub(1);
         if m <= 2000 {
             for s in 0..m {
                 for t in s + 2..m {

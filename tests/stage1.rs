@@ -1,0 +1,188 @@
+//! Stage 1 (gravity advancing front): invariants over seeds, distributions,
+//! orders and repose angles; closed-form degenerate beds; determinism.
+
+use granpack::front::{Order, Packing};
+use granpack::pipeline::{GenerateSettings, stage1, stage1_packing};
+use granpack::sizes::DistKind;
+use granpack::{Model, Support, Wall};
+use proptest::prelude::*;
+
+fn settings(n: usize, dist: DistKind, order: Order, repose: f64, seed: u64) -> GenerateSettings {
+    let mut s = GenerateSettings {
+        seed,
+        ..Default::default()
+    };
+    s.packing.n = Some(n);
+    s.sizes.dist = dist;
+    s.packing.order = order;
+    s.packing.repose_deg = repose;
+    s.equilibrium.model = Model::None;
+    s
+}
+
+const DISTS: [DistKind; 5] = [
+    DistKind::Normal,
+    DistKind::Uniform,
+    DistKind::Exponential,
+    DistKind::Bernoulli,
+    DistKind::Lognormal,
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, ..ProptestConfig::default() })]
+    #[test]
+    fn invariants_hold_for_every_distribution_order_and_repose(
+        seed in 0u64..1_000_000,
+        dist in 0usize..5,
+        sweep in any::<bool>(),
+        repose_off in any::<bool>(),
+    ) {
+        let order = if sweep { Order::Sweep } else { Order::Lowest };
+        let s = settings(400, DISTS[dist], order, if repose_off { 90.0 } else { 30.0 }, seed);
+        let p = stage1_packing(&s).unwrap();
+        prop_assert_eq!(p.xy.len(), 400, "every requested disk is placed");
+        prop_assert_eq!(p.fallbacks, 0);
+        if let Err(e) = p.check_invariants(s.packing.repose_deg) {
+            return Err(TestCaseError::fail(e));
+        }
+    }
+}
+
+#[test]
+fn packing_fraction_of_a_normal_bed_is_dense_and_random() {
+    let bed = stage1(&settings(20_000, DistKind::Normal, Order::Lowest, 30.0, 3)).unwrap();
+    let phi = bed.metrics.packing_fraction.unwrap();
+    assert!((0.79..0.84).contains(&phi), "phi = {phi}");
+    // Every disk has two supports: z close to 4 (walls count once).
+    assert!(
+        (3.8..4.2).contains(&bed.metrics.coordination_number),
+        "z = {}",
+        bed.metrics.coordination_number
+    );
+}
+
+/// Least-squares slope of the column tops across the width, in degrees.
+fn surface_tilt_deg(p: &Packing) -> f64 {
+    let dmax = 2.0 * p.r.iter().copied().fold(0.0, f64::max);
+    let cols = (p.width / dmax).floor() as usize;
+    let cw = p.width / cols as f64;
+    let mut top = vec![0.0f64; cols];
+    for (xy, r) in p.xy.iter().zip(&p.r) {
+        let c = ((xy[0] / cw) as usize).min(cols - 1);
+        top[c] = top[c].max(xy[1] + r);
+    }
+    let xs: Vec<f64> = (0..cols).map(|c| (c as f64 + 0.5) * cw).collect();
+    let (mx, my) = (
+        xs.iter().sum::<f64>() / cols as f64,
+        top.iter().sum::<f64>() / cols as f64,
+    );
+    let sxy: f64 = xs.iter().zip(&top).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let sxx: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
+    (sxy / sxx).atan().to_degrees()
+}
+
+#[test]
+fn sweep_order_restarts_at_the_left_wall_and_builds_no_ramp() {
+    for order in [Order::Sweep, Order::Lowest] {
+        let p = stage1_packing(&settings(5_000, DistKind::Normal, order, 30.0, 11)).unwrap();
+        let tilt = surface_tilt_deg(&p);
+        assert!(tilt.abs() < 5.0, "{order:?}: surface tilted {tilt:.1} deg");
+    }
+}
+
+#[test]
+fn monodisperse_column_in_a_box_one_diameter_wide_stacks_exactly() {
+    let r = 1e-3;
+    let mut s = settings(6, DistKind::Uniform, Order::Lowest, 30.0, 1);
+    s.sizes.dist = DistKind::Bernoulli;
+    s.sizes.p = 1.0;
+    s.sizes.rmin = Some(0.5 * r);
+    s.sizes.rmax = Some(r);
+    s.packing.width = Some(2.0 * r);
+    let p = stage1_packing(&s).unwrap();
+    for (k, xy) in p.xy.iter().enumerate() {
+        assert!((xy[0] - r).abs() < 1e-15, "disk {k} off axis: {xy:?}");
+        assert!(
+            (xy[1] - (2 * k + 1) as f64 * r).abs() < 1e-12 * (k + 1) as f64,
+            "disk {k} at {xy:?}"
+        );
+    }
+    assert_eq!(
+        p.supports[0],
+        [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)]
+    );
+    p.check_invariants(30.0).unwrap();
+}
+
+#[test]
+fn one_and_two_disks_rest_in_the_corners() {
+    for n in [1, 2] {
+        let p = stage1_packing(&settings(n, DistKind::Normal, Order::Lowest, 30.0, 5)).unwrap();
+        assert_eq!(p.xy.len(), n);
+        for (xy, r) in p.xy.iter().zip(&p.r) {
+            assert!((xy[1] - r).abs() < 1e-15, "on the floor");
+        }
+        p.check_invariants(30.0).unwrap();
+    }
+}
+
+#[test]
+fn repose_zero_and_ninety_and_a_wide_radius_ratio_give_valid_beds() {
+    for repose in [0.0, 90.0] {
+        let p =
+            stage1_packing(&settings(500, DistKind::Uniform, Order::Lowest, repose, 2)).unwrap();
+        p.check_invariants(repose).unwrap();
+    }
+    let mut s = settings(1000, DistKind::Uniform, Order::Lowest, 30.0, 4);
+    s.sizes.rmin = Some(10e-6);
+    s.sizes.rmax = Some(1e-3);
+    let p = stage1_packing(&s).unwrap();
+    assert_eq!(p.xy.len(), 1000);
+    p.check_invariants(30.0).unwrap();
+}
+
+#[test]
+fn height_mode_fills_the_container_to_the_height() {
+    let mut s = settings(1, DistKind::Normal, Order::Lowest, 30.0, 8);
+    s.packing.n = None;
+    s.packing.width = Some(5e-3);
+    s.packing.height = Some(5e-3);
+    let p = stage1_packing(&s).unwrap();
+    assert!(p.xy.len() > 100);
+    assert!(p.xy.iter().zip(&p.r).all(|(xy, r)| xy[1] + r <= 5e-3));
+    p.check_invariants(30.0).unwrap();
+}
+
+#[test]
+fn same_seed_gives_identical_beds_and_json_round_trips_bit_for_bit() {
+    let s = settings(2000, DistKind::Lognormal, Order::Lowest, 30.0, 99);
+    let (a, b) = (stage1(&s).unwrap(), stage1(&s).unwrap());
+    assert_eq!(a, b);
+    let mut buf = Vec::new();
+    granpack::io::json::write(&a, &mut buf).unwrap();
+    let back = granpack::io::json::read(&buf).unwrap();
+    assert_eq!(back, a, "floats read back bit-identical");
+    let other = stage1(&settings(
+        2000,
+        DistKind::Lognormal,
+        Order::Lowest,
+        30.0,
+        100,
+    ))
+    .unwrap();
+    assert_ne!(other.disks, a.disks, "another seed gives another packing");
+}
+
+#[test]
+fn stage1_bed_passes_verify() {
+    let bed = stage1(&settings(
+        1000,
+        DistKind::Exponential,
+        Order::Sweep,
+        30.0,
+        6,
+    ))
+    .unwrap();
+    let report = granpack::verify::verify(&bed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+}
