@@ -358,11 +358,14 @@ impl Bed {
     }
 }
 
+/// Disk-disk pairs `(i, j)` with `i < j` and disk-wall pairs of the stage-1 contact network.
+pub type SupportNetwork = (Vec<(usize, usize)>, Vec<(usize, Wall)>);
+
 impl Bed {
     /// The stage-1 contact network from the `supports` of every disk:
     /// disk-disk pairs `(support, disk)` and disk-wall pairs, each once, in
     /// placement order.
-    pub fn support_contacts(&self) -> (Vec<(usize, usize)>, Vec<(usize, Wall)>) {
+    pub fn support_contacts(&self) -> SupportNetwork {
         let mut pairs = Vec::with_capacity(2 * self.disks.len());
         let mut walls = Vec::new();
         for (k, d) in self.disks.iter().enumerate() {

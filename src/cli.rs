@@ -120,6 +120,7 @@ pub enum MassArg {
 /// `generate` options. Every option left out keeps its default (or the value
 /// recorded in the `--from` bed).
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct GenerateArgs {
     /// Re-run the settings recorded in this bed file (other options override them).
     #[arg(long, value_name = "BED")]
@@ -131,31 +132,31 @@ pub struct GenerateArgs {
     #[arg(long, value_parser = dist, value_name = "DIST")]
     pub dist: Option<(DistKind, Option<PathBuf>)>,
     /// Smallest radius [default: 40um].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub rmin: Option<f64>,
     /// Largest radius [default: 400um].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub rmax: Option<f64>,
     /// Mean radius (normal, exponential).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub mean: Option<f64>,
     /// Standard deviation of the radius (normal).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub sd: Option<f64>,
     /// Probability of rmax (bernoulli) [default: 0.5].
     #[arg(long)]
     pub p: Option<f64>,
     /// Median radius (lognormal).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub median: Option<f64>,
     /// Log-space standard deviation (lognormal).
     #[arg(long)]
     pub sigma: Option<f64>,
     /// Container width [default: a roughly square bed].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub width: Option<f64>,
     /// Fill up to this height instead of a number of disks (needs --width).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub height: Option<f64>,
     /// Seed of the size draws [default: 1].
     #[arg(long)]

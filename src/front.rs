@@ -538,12 +538,14 @@ pub fn pack(
             'disks: while let Some(r) = next_radius(f.xy.len())? {
                 let mut best: Option<Candidate> = None;
                 let mut placed = None;
-                for _ in 0..MAX_ATTEMPTS {
+                let mut tries = 0;
+                while tries < MAX_ATTEMPTS {
                     let Some(entry) = heap.pop() else { break };
                     let Reverse((_, a, b)) = entry;
                     if !f.on_front(a) || f.next[a as usize] != b {
-                        continue; // stale
+                        continue; // stale: not counted as a try
                     }
+                    tries += 1;
                     match f.attempt(r, a, b) {
                         Ok(c) if c.y + r > height => {
                             // Too high for the bed: this pocket is full for good.

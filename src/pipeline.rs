@@ -252,6 +252,7 @@ pub fn stage1_packing(settings: &GenerateSettings) -> Result<crate::front::Packi
 }
 
 fn stage1_timed(settings: &GenerateSettings) -> Result<(Bed, f64)> {
+    settings.packing.validate()?;
     let material = settings.material.resolve(settings.packing.repose_deg)?;
     let start = Instant::now();
     let packing = stage1_packing(settings)?;

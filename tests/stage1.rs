@@ -186,3 +186,19 @@ fn stage1_bed_passes_verify() {
     let report = granpack::verify::verify(&bed, &Default::default());
     assert!(report.violations.is_empty(), "{}", report.summary());
 }
+
+#[test]
+fn bernoulli_bed_with_many_stale_pockets_places_every_disk() {
+    // Regression: stale queue entries used to count as tries, so a disk could
+    // find "no position" with hundreds of live pockets queued (disk 1255 of 1e5).
+    let p = stage1_packing(&settings(
+        100_000,
+        DistKind::Bernoulli,
+        Order::Lowest,
+        30.0,
+        1,
+    ))
+    .unwrap();
+    assert_eq!(p.xy.len(), 100_000);
+    assert_eq!(p.fallbacks, 0);
+}

@@ -1,0 +1,260 @@
+//! The command line: exit codes, one-line errors, no lost work, determinism.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn granpack(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_granpack"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("granpack-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn bad_input_exits_2_with_one_line_and_writes_nothing() {
+    let dir = tempdir("bad");
+    std::fs::write(dir.join("empty.txt"), "").unwrap();
+    std::fs::write(dir.join("neg.txt"), "1e-4\n-2e-4\n").unwrap();
+    std::fs::write(dir.join("cols.txt"), "1e-4,50,3\n").unwrap();
+    std::fs::write(dir.join("sieve.csv"), "0.2mm,10\n0.4mm,5\n").unwrap();
+    std::fs::write(dir.join("notjson.json"), "hello").unwrap();
+    std::fs::write(dir.join("binary.txt"), [0u8, 159, 146, 150]).unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["--rmin", "40uu"], "--rmin"),
+        (&["--rmin", "1e400"], "--rmin"),
+        (&["--rmin", "-1um"], "--rmin"),
+        (&["--rmin", "0"], "--rmin"),
+        (&["--rmax", "nan"], "--rmax"),
+        (&["--rmin", "1mm", "--rmax", "0.5mm"], "--rmin"),
+        (&["--width", "0.5mm"], "--width"),
+        (&["--n", "0"], "--n"),
+        (&["--n", "1000000000"], "--n"),
+        (&["--dist", "gamma"], "--dist"),
+        (&["--order", "random"], "--order"),
+        (&["--model", "viscous"], "--model"),
+        (&["--solver", "cg"], "--solver"),
+        (&["--repose", "91"], "--repose"),
+        (&["--repose", "-1"], "--repose"),
+        (&["--mu", "-0.1"], "--mu"),
+        (&["--k-n", "0"], "--k-n"),
+        (&["--sd", "0"], "--sd"),
+        (&["--dist", "bernoulli", "--p", "1.5"], "--p"),
+        (&["--dist", "file:missing.txt"], "missing.txt"),
+        (&["--dist", "file:empty.txt"], "empty.txt"),
+        (&["--dist", "file:neg.txt"], "neg.txt line 2"),
+        (&["--dist", "file:cols.txt"], "cols.txt line 1"),
+        (&["--dist", "file:sieve.csv"], "sieve.csv line"),
+        (&["--dist", "file:binary.txt"], "binary.txt"),
+        (&["--from", "notjson.json"], "notjson.json"),
+        (&["--out", "no/such/dir/bed.json"], "no/such/dir/bed.json"),
+        (&["--out", "bed.xyz"], "bed.xyz"),
+    ];
+    for (args, needle) in cases {
+        let mut full = vec!["generate", "--model", "none", "-q"];
+        full.extend_from_slice(args);
+        if !args.contains(&"--out") {
+            full.extend_from_slice(&["--out", "out.json"]);
+        }
+        let out = granpack(&dir, &full);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "{args:?}: not one line: {err}"
+        );
+        assert!(
+            err.contains(needle),
+            "{args:?}: message does not name {needle}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(!dir.join("out.json").exists(), "{args:?}: wrote output");
+    }
+    // Bad bed files for verify and render.
+    for cmd in ["verify", "render"] {
+        let out = granpack(&dir, &[cmd, "notjson.json"]);
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("not a granpack bed file"));
+    }
+}
+
+#[test]
+fn a_failing_run_leaves_an_earlier_result_untouched() {
+    let dir = tempdir("keep");
+    let ok = granpack(
+        &dir,
+        &[
+            "generate",
+            "--model",
+            "none",
+            "--n",
+            "200",
+            "--out",
+            "bed.json",
+            "--no-timing",
+            "-q",
+        ],
+    );
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let before = std::fs::read(dir.join("bed.json")).unwrap();
+    let bad = granpack(
+        &dir,
+        &[
+            "generate", "--model", "none", "--n", "200", "--width", "1um", "--out", "bed.json",
+        ],
+    );
+    assert_eq!(bad.status.code(), Some(2));
+    assert_eq!(std::fs::read(dir.join("bed.json")).unwrap(), before);
+    // No temporary files are left behind.
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+}
+
+#[test]
+fn same_seed_gives_byte_identical_files_and_from_reproduces_the_bed() {
+    let dir = tempdir("det");
+    let args = [
+        "generate",
+        "--model",
+        "none",
+        "--n",
+        "500",
+        "--dist",
+        "uniform",
+        "--seed",
+        "7",
+        "--no-timing",
+        "-q",
+    ];
+    let run = |out: &str, threads: &str| {
+        let mut a = args.to_vec();
+        a.extend_from_slice(&["--out", out]);
+        let o = Command::new(env!("CARGO_BIN_EXE_granpack"))
+            .current_dir(&dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .args(&a)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0));
+    };
+    run("a.json", "1");
+    std::fs::rename(dir.join("a.json"), dir.join("first.json")).unwrap();
+    run("a.json", "2");
+    assert_eq!(
+        std::fs::read(dir.join("first.json")).unwrap(),
+        std::fs::read(dir.join("a.json")).unwrap()
+    );
+    let o = granpack(
+        &dir,
+        &[
+            "generate",
+            "--from",
+            "first.json",
+            "--out",
+            "again.json",
+            "--no-timing",
+            "-q",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0));
+    let (a, b) = (
+        granpack::io::read_bed(&dir.join("first.json")).unwrap(),
+        granpack::io::read_bed(&dir.join("again.json")).unwrap(),
+    );
+    assert_eq!(a.disks, b.disks);
+    assert_eq!(a.metrics, b.metrics);
+    assert_eq!(a.provenance.settings, b.provenance.settings);
+}
+
+#[test]
+fn generate_writes_json_csv_svg_and_render_and_verify_read_them() {
+    let dir = tempdir("formats");
+    let o = granpack(
+        &dir,
+        &[
+            "generate", "--model", "none", "--n", "300", "--out", "bed.json", "--out", "bed.csv",
+            "--svg", "bed.svg",
+        ],
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let summary = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        summary.contains("300 disks") && summary.contains("packing fraction"),
+        "{summary}"
+    );
+    let csv = std::fs::read_to_string(dir.join("bed.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 301);
+    assert!(csv.starts_with("id,x,y,r,m,support_left,support_right"));
+    assert!(
+        std::fs::read_to_string(dir.join("bed-contacts.csv"))
+            .unwrap()
+            .starts_with("i,j,overlap,force,tangential")
+    );
+    let svg = std::fs::read_to_string(dir.join("bed.svg")).unwrap();
+    assert_eq!(svg.matches("<circle").count(), 300);
+    let v = granpack(&dir, &["verify", "bed.json"]);
+    assert_eq!(
+        v.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&v.stdout)
+    );
+    assert!(String::from_utf8_lossy(&v.stdout).starts_with("ok: 300 disks"));
+    let r = granpack(&dir, &["render", "bed.json", "--out", "again.svg"]);
+    assert_eq!(r.status.code(), Some(0));
+    assert_eq!(
+        std::fs::read_to_string(dir.join("again.svg"))
+            .unwrap()
+            .matches("<circle")
+            .count(),
+        300
+    );
+}
+
+#[test]
+fn verify_finds_a_tampered_bed() {
+    let dir = tempdir("tamper");
+    assert_eq!(
+        granpack(
+            &dir,
+            &[
+                "generate", "--model", "none", "--n", "300", "--out", "bed.json", "-q"
+            ]
+        )
+        .status
+        .code(),
+        Some(0)
+    );
+    let mut bed = granpack::io::read_bed(&dir.join("bed.json")).unwrap();
+    bed.disks[10].x = bed.disks[11].x; // two disks now overlap
+    bed.disks[10].y = bed.disks[11].y + 0.1 * bed.disks[11].r;
+    granpack::io::write_bed(&bed, &dir.join("bad.json")).unwrap();
+    let v = granpack(&dir, &["verify", "bad.json"]);
+    assert_eq!(v.status.code(), Some(1));
+    let line = String::from_utf8_lossy(&v.stdout);
+    assert!(
+        line.starts_with("violation:") && line.trim_end().lines().count() == 1,
+        "{line}"
+    );
+}
