@@ -92,7 +92,7 @@ use std::collections::BinaryHeap;
 
 use crate::bed::Support;
 use crate::container::Wall;
-use crate::grid::Grid;
+use crate::grid::{DiskGrid, Grid};
 
 /// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
 const LEFT: u32 = 0;
@@ -191,7 +191,7 @@ struct Front {
     supports: Vec<[Support; 2]>,
     next: Vec<u32>,
     prev: Vec<u32>,
-    grid: Grid,
+    grid: DiskGrid,
     /// Scratch: entities overlapped by the current candidate.
     hits: Vec<u32>,
     valley: Vec<bool>,
@@ -212,7 +212,7 @@ impl Front {
             supports: Vec::with_capacity(capacity),
             next: vec![NONE; 3],
             prev: vec![NONE; 3],
-            grid: Grid::new(width, 2.0 * rmax),
+            grid: DiskGrid::new(width, 2.0 * rmax),
             hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
             stats: PackStats::default(),
@@ -308,17 +308,12 @@ impl Front {
         if y - r < -tw && a != BOTTOM && b != BOTTOM {
             self.hits.push(BOTTOM);
         }
-        let (xy, rr, hits) = (&self.xy, &self.r, &mut self.hits);
-        self.grid.for_each_near(x, y, |k| {
-            let e = k as u32 + FIRST_DISK;
-            if e == a || e == b {
-                return;
-            }
-            let [xk, yk] = xy[k];
-            let s = rr[k] + r;
-            let lim = s - TOL * s;
-            let (dx, dy) = (xk - x, yk - y);
-            if dx * dx + dy * dy < lim * lim {
+        let hits = &mut self.hits;
+        self.grid.for_each_near(x, y, |c| {
+            let e = c.k + FIRST_DISK;
+            let lim = (c.r + r) * (1.0 - TOL);
+            let (dx, dy) = (c.x - x, c.y - y);
+            if dx * dx + dy * dy < lim * lim && e != a && e != b {
                 hits.push(e);
             }
         });
@@ -476,7 +471,7 @@ impl Front {
         self.supports.push([sup(c.left), sup(c.right)]);
         self.valley.push(c.valley);
         self.stats.valley_rests += c.valley as usize;
-        self.grid.insert(k, c.x, c.y);
+        self.grid.insert(k, c.x, c.y, r);
         e
     }
 

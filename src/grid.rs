@@ -89,3 +89,115 @@ impl Grid {
         }
     }
 }
+
+/// A disk stored in a [`DiskGrid`] cell: centre, radius and index.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cell {
+    /// Centre x (m).
+    pub x: f64,
+    /// Centre y (m).
+    pub y: f64,
+    /// Radius (m).
+    pub r: f64,
+    /// Disk index.
+    pub k: u32,
+}
+
+/// Like [`Grid`], but each cell keeps its disks' centres and radii inline, so
+/// a query reads contiguous memory instead of chasing indices into the disk
+/// arrays (stage 1 at 1e6 disks is bound by those cache misses).
+#[derive(Debug, Clone)]
+pub struct DiskGrid {
+    inv_cell: f64,
+    cols: usize,
+    cells: Vec<Vec<Cell>>,
+}
+
+impl DiskGrid {
+    /// An empty grid for a container of `width` with cells of side `cell` (`>= 2 rmax`).
+    pub fn new(width: f64, cell: f64) -> Self {
+        DiskGrid {
+            inv_cell: 1.0 / cell,
+            cols: ((width / cell).ceil() as usize).max(1),
+            cells: Vec::new(),
+        }
+    }
+
+    /// A grid holding `disks` (`[x, y, r]`), indexed by position.
+    pub fn from_disks(width: f64, cell: f64, disks: impl IntoIterator<Item = [f64; 3]>) -> Self {
+        let mut g = DiskGrid::new(width, cell);
+        for (k, [x, y, r]) in disks.into_iter().enumerate() {
+            g.insert(k, x, y, r);
+        }
+        g
+    }
+
+    #[inline]
+    fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
+        (
+            ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1),
+            (y * self.inv_cell).max(0.0) as usize,
+        )
+    }
+
+    /// Adds disk `k` at `(x, y)` with radius `r`.
+    pub fn insert(&mut self, k: usize, x: f64, y: f64, r: f64) {
+        let (c, row) = self.cell_of(x, y);
+        let needed = (row + 1) * self.cols;
+        if self.cells.len() < needed {
+            self.cells.resize_with(needed, Vec::new);
+        }
+        self.cells[row * self.cols + c].push(Cell {
+            x,
+            y,
+            r,
+            k: k as u32,
+        });
+    }
+
+    /// Calls `f` for every disk in the 3 x 3 cells around `(x, y)`.
+    #[inline]
+    pub fn for_each_near(&self, x: f64, y: f64, mut f: impl FnMut(&Cell)) {
+        let rows = self.cells.len() / self.cols;
+        if rows == 0 {
+            return;
+        }
+        let (c, r) = self.cell_of(x, y);
+        let (c0, c1) = (c.saturating_sub(1), (c + 1).min(self.cols - 1));
+        let (r0, r1) = (r.saturating_sub(1), (r + 1).min(rows - 1));
+        for row in r0..=r1 {
+            for cell in &self.cells[row * self.cols + c0..=row * self.cols + c1] {
+                cell.iter().for_each(&mut f);
+            }
+        }
+    }
+
+    /// Calls `f(i, j)` once for every pair `i < j` closer than one cell side
+    /// apart (a superset of the touching pairs), cell by cell.
+    pub fn for_each_pair(&self, mut f: impl FnMut(&Cell, &Cell)) {
+        let rows = self.cells.len() / self.cols;
+        for row in 0..rows {
+            for col in 0..self.cols {
+                let here = &self.cells[row * self.cols + col];
+                for (a_idx, a) in here.iter().enumerate() {
+                    for b in &here[a_idx + 1..] {
+                        f(a, b);
+                    }
+                }
+                // Half of the 8 neighbours, so each pair of cells is visited once.
+                for (dc, dr) in [(1isize, 0isize), (-1, 1), (0, 1), (1, 1)] {
+                    let (nc, nr) = (col as isize + dc, row as isize + dr);
+                    if nc < 0 || nc as usize >= self.cols || nr as usize >= rows {
+                        continue;
+                    }
+                    let there = &self.cells[nr as usize * self.cols + nc as usize];
+                    for a in here {
+                        for b in there {
+                            f(a, b);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -4,7 +4,7 @@
 
 use crate::bed::{Bed, Contact, Metrics, WallContact};
 use crate::container::{Container, Wall};
-use crate::grid::Grid;
+use crate::grid::DiskGrid;
 
 /// Mean surface height `h`: the mean over `floor(W / dmax)` equal columns of
 /// the highest disk top `y + r` among disks centred in the column (0 for an
@@ -156,39 +156,34 @@ pub fn packing_fraction(bed: &Bed) -> Option<f64> {
 /// Geometric contacts of a bed: every disk pair and disk-wall pair closer
 /// than `rel_tol (ri + rj)` (gap) or overlapping, found with a grid. Forces 0.
 pub fn touching(bed: &Bed, rel_tol: f64) -> (Vec<Contact>, Vec<WallContact>) {
-    let rmax = bed.rmax();
     let mut contacts = Vec::new();
     let mut walls = Vec::new();
     if bed.disks.is_empty() {
         return (contacts, walls);
     }
-    let grid = Grid::from_points(
+    let grid = DiskGrid::from_disks(
         bed.container.width,
-        2.0 * rmax,
-        bed.disks.iter().map(|d| [d.x, d.y]),
+        2.0 * bed.rmax(),
+        bed.disks.iter().map(|d| [d.x, d.y, d.r]),
     );
-    for (k, d) in bed.disks.iter().enumerate() {
-        let mut near = Vec::new();
-        grid.for_each_near(d.x, d.y, |j| {
-            if j < k {
-                near.push(j);
-            }
-        });
-        near.sort_unstable();
-        for j in near {
-            let o = &bed.disks[j];
-            let s = d.r + o.r;
-            let overlap = s - (d.x - o.x).hypot(d.y - o.y);
-            if overlap >= -rel_tol * s {
-                contacts.push(Contact {
-                    i: j,
-                    j: k,
-                    overlap,
-                    force: 0.0,
-                    tangential: 0.0,
-                });
-            }
+    grid.for_each_pair(|a, b| {
+        let s = a.r + b.r;
+        let (dx, dy) = (a.x - b.x, a.y - b.y);
+        let lim = s * (1.0 + rel_tol);
+        if dx * dx + dy * dy <= lim * lim {
+            let (i, j) = if a.k < b.k { (a.k, b.k) } else { (b.k, a.k) };
+            let overlap = s - (dx * dx + dy * dy).sqrt();
+            contacts.push(Contact {
+                i: i as usize,
+                j: j as usize,
+                overlap,
+                force: 0.0,
+                tangential: 0.0,
+            });
         }
+    });
+    contacts.sort_unstable_by_key(|c| (c.i, c.j));
+    for (k, d) in bed.disks.iter().enumerate() {
         for wall in Wall::ALL {
             let overlap = bed.container.wall_overlap(wall, d.x, d.y, d.r);
             if overlap >= -rel_tol * d.r {
@@ -202,7 +197,6 @@ pub fn touching(bed: &Bed, rel_tol: f64) -> (Vec<Contact>, Vec<WallContact>) {
             }
         }
     }
-    contacts.sort_by_key(|c| (c.i, c.j));
     (contacts, walls)
 }
 
