@@ -184,3 +184,122 @@ fn a_disk_in_a_symmetric_pocket_presses_each_support_with_m_g_over_two_cos_a() {
         assert_eq!(eq.wall_contacts.len(), 4);
     }
 }
+
+fn stage1_bed(n: usize, seed: u64) -> Bed {
+    let mut s = granpack::pipeline::GenerateSettings {
+        seed,
+        ..Default::default()
+    };
+    s.packing.n = Some(n);
+    granpack::pipeline::stage1(&s).unwrap()
+}
+
+/// A hexagonal crystal of `rows` rows of equal disks in a box exactly
+/// `cols` diameters wide: rows of `cols` and `cols - 1` disks alternate, the
+/// long rows touch both walls. Frictionless, it stands as placed (every
+/// disk sits in a pocket or against a wall), so the contact model only
+/// compresses it and its minimum is unique near the start.
+fn crystal(cols: usize, rows: usize, r: f64) -> Bed {
+    let h = 3f64.sqrt() * r;
+    let mut disks: Vec<Disk> = Vec::new();
+    let mut prev: Vec<usize> = Vec::new();
+    for row in 0..rows {
+        let long = row % 2 == 0;
+        let count = if long { cols } else { cols - 1 };
+        let mut this = Vec::new();
+        for c in 0..count {
+            let x = if long {
+                r + 2.0 * r * c as f64
+            } else {
+                2.0 * r * (c + 1) as f64
+            };
+            let supports = if row == 0 {
+                [B, B]
+            } else if long {
+                let a = prev[c.min(prev.len() - 1)];
+                let b = prev[c.saturating_sub(1).min(prev.len() - 1)];
+                [Support::Disk(b.min(a)), Support::Disk(a.max(b))]
+            } else {
+                [Support::Disk(prev[c]), Support::Disk(prev[c + 1])]
+            };
+            this.push(disks.len());
+            disks.push(disk(x, r + h * row as f64, r, supports));
+        }
+        prev = this;
+    }
+    bed(2.0 * r * cols as f64, disks)
+}
+
+#[test]
+fn newton_lbfgs_and_qp_agree_on_a_crystal_of_fifty_three_disks() {
+    let r = 1.5e-4;
+    let b = crystal(8, 7, r);
+    assert_eq!(b.disks.len(), 53);
+    let sols: Vec<Equilibrium> = CONTACT_SOLVERS
+        .iter()
+        .map(|&s| relax(&b, Model::Contact, s))
+        .collect();
+    let reference = &sols[0];
+    for (eq, solver) in sols.iter().zip(CONTACT_SOLVERS).skip(1) {
+        for (p, q) in eq.positions.iter().zip(&reference.positions) {
+            assert!(
+                (p[0] - q[0]).abs() <= 1e-9 * r && (p[1] - q[1]).abs() <= 1e-9 * r,
+                "{solver:?}"
+            );
+        }
+        assert_eq!(eq.contacts.len(), reference.contacts.len(), "{solver:?}");
+        for (c, d) in eq.contacts.iter().zip(&reference.contacts) {
+            assert_eq!((c.i, c.j), (d.i, d.j));
+            assert!(close(c.force, d.force, 1e-7), "{solver:?} {c:?} {d:?}");
+        }
+        assert_eq!(
+            eq.wall_contacts.len(),
+            reference.wall_contacts.len(),
+            "{solver:?}"
+        );
+        for (c, d) in eq.wall_contacts.iter().zip(&reference.wall_contacts) {
+            assert_eq!((c.i, c.wall), (d.i, d.wall));
+            assert!(close(c.force, d.force, 1e-7), "{solver:?} {c:?} {d:?}");
+        }
+    }
+}
+
+/// Stage-2 timings and iterations by hand:
+/// `GRANPACK_N=1000 GRANPACK_SOLVER=newton cargo test --release --test contact timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn timing() {
+    let n: usize = std::env::var("GRANPACK_N")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1000);
+    let model = match std::env::var("GRANPACK_MODEL").as_deref() {
+        Ok("rigid") => Model::Rigid,
+        _ => Model::Contact,
+    };
+    let solver = match std::env::var("GRANPACK_SOLVER").as_deref() {
+        Ok("lbfgs") => SolverKind::Lbfgs,
+        Ok("qp") => SolverKind::Qp,
+        _ => SolverKind::Newton,
+    };
+    let b = stage1_bed(n, 1);
+    let t = std::time::Instant::now();
+    let eq = equilibrium::relax(
+        &b,
+        &EquilibriumSettings {
+            model,
+            solver: Some(solver),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let dt = t.elapsed().as_secs_f64();
+    let res = balance::residuals(&eq.applied_to(&b, model)).max();
+    println!(
+        "N={n} model={model:?} solver={solver:?} time_s={dt:.3} iterations={} status={:?} residual={res:e} contacts={} diag={}",
+        eq.iterations,
+        eq.status,
+        eq.contacts.len(),
+        eq.diagnostics
+    );
+}

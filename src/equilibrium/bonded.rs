@@ -1,17 +1,172 @@
-//! Placeholder until the bonded model lands.
+//! The `bonded` model: the paper's equation (1) exactly,
+//! `U = sum_{(i,j) in J} k/2 (|x_i - x_j| - (R_i + R_j))^2 + sum m g y`, `J`
+//! the stage-1 disk-disk contacts, two-sided; walls one-sided soft contacts
+//! for every disk, or two-sided springs on the stage-1 wall supports with
+//! `bonded_walls`.
+//!
+//! On stage-1 packings this network is isostatic (two supports per disk), so
+//! it has zero-energy motions (a bottom row sliding on the frictionless
+//! floor once a one-sided wall lets go), lets disks that were not in contact
+//! pass through each other, and can buckle under its own prestress. The
+//! solver does not hide this. It reports, in the diagnostics:
+//! * the inertia of the network as placed (`stage1_hessian_zero`,
+//!   `stage1_hessian_negative`: the Hessian at the stage-1 positions with
+//!   touching walls closed), where the mechanisms show;
+//! * the inertia of the exact Hessian at the result (`hessian_negative`,
+//!   `hessian_zero`: eigenvalues below / within `1e-10 k_n`), all
+//!   eigenvalues on small beds, shifted sparse `LDL^T` on large ones;
+//! * `max_displacement_over_r`;
+//! * `new_overlaps`: non-bonded pairs that overlap at the result (and the
+//!   deepest, over the smaller radius);
+//! * `bonds_in_tension`.
+//!
+//! Status `ZeroModes` when the balance holds but the Hessian is singular or
+//! indefinite there: a stationary point that is not a unique minimum.
 
-use super::{Equilibrium, EquilibriumSettings, SolverKind};
-use crate::bed::Bed;
+use serde_json::json;
+
+use super::contact::{finish, newton_settings};
+use super::energy::Energy;
+use super::newton::{self, inertia};
+use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
+use crate::bed::{Bed, Model};
 use crate::error::{Error, Result};
 
-/// Solves the bonded model.
-pub fn solve(
-    _bed: &Bed,
-    _settings: &EquilibriumSettings,
-    _solver: SolverKind,
-) -> Result<Equilibrium> {
-    Err(Error::setting(
-        "--model",
-        "the bonded model is not built yet",
-    ))
+/// Eigenvalues with `|lambda| <= ZERO_TOL k_n` count as zero modes. Physical
+/// soft modes of a prestressed network have curvature ~ k_n overlap / d
+/// (1e-6..1e-4 k_n), round-off ~1e-16 k_n times the condition number.
+pub const ZERO_TOL: f64 = 1e-10;
+
+/// Solves the bonded model of a stage-1 bed.
+///
+/// # Errors
+/// A solver that does not fit the model, or an invalid bed.
+pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> Result<Equilibrium> {
+    bed.validate()?;
+    if !SolverKind::allowed_for(Model::Bonded).contains(&solver) {
+        return Err(Error::setting(
+            "--solver",
+            format!("{} does not fit model bonded", solver.name()),
+        ));
+    }
+    let e = Energy::bonded(bed, settings.bonded_walls);
+    let n = bed.disks.len();
+    let (u, status, iterations, mut diag) = match solver {
+        SolverKind::Lbfgs => super::lbfgs::minimise(&e, settings.tol, settings.max_iter),
+        _ => {
+            let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
+            let out = newton::minimise(&e, vec![0.0; 2 * n], &ns);
+            let d = json!({
+                "symbolic_analyses": out.symbolic_analyses,
+                "factorisations": out.factorisations,
+                "gauss_newton_steps": out.gauss_newton_steps,
+                "capped_steps": out.capped_steps,
+                "backtracks": out.backtracks,
+                "regularisation_over_k_n": ns.reg,
+                "final_shift_over_k_n": out.final_shift_over_k,
+                "failure": out.failure,
+            });
+            (out.u, out.status, out.iterations, d)
+        }
+    };
+    let trip = e.hessian(&u, true);
+    let obj = diag.as_object_mut().expect("diagnostics are an object");
+    // The network as placed: where the zero modes come from. With every
+    // touching wall closed it is rigid; but a one-sided wall cannot pull, so
+    // solve the linear statics once, let go of the walls that would pull, and
+    // count the zero modes left (a floor row that can slide, held sideways by
+    // nothing).
+    match placed_network_modes(&e) {
+        Ok((pulling, i)) => {
+            obj.insert("stage1_walls_pulling".into(), json!(pulling));
+            obj.insert("stage1_hessian_negative".into(), json!(i.negative));
+            obj.insert("stage1_hessian_zero".into(), json!(i.zero));
+        }
+        Err(msg) => {
+            obj.insert("stage1_inertia_error".into(), json!(msg));
+        }
+    }
+    let modes = match inertia(2 * n, &trip, ZERO_TOL * e.k) {
+        Ok(i) => {
+            obj.insert("hessian_negative".into(), json!(i.negative));
+            obj.insert("hessian_zero".into(), json!(i.zero));
+            obj.insert("inertia_method".into(), json!(i.method));
+            i.negative + i.zero
+        }
+        Err(msg) => {
+            // A failed factorisation at the result is itself a sign of a
+            // singular Hessian; say so rather than guess a count.
+            obj.insert("inertia_error".into(), json!(msg));
+            1
+        }
+    };
+    obj.insert("zero_tol_over_k_n".into(), json!(ZERO_TOL));
+    let overlaps = e.unbonded_overlaps(&u);
+    let deepest = overlaps
+        .iter()
+        .map(|&(i, j, o)| o / e.r[i].min(e.r[j]))
+        .fold(0.0, f64::max);
+    obj.insert("new_overlaps".into(), json!(overlaps.len()));
+    obj.insert("deepest_new_overlap_over_r".into(), json!(deepest));
+    obj.insert("bonded_walls".into(), json!(settings.bonded_walls));
+    let mut eq = finish(
+        bed,
+        &e,
+        &u,
+        status,
+        solver,
+        iterations,
+        diag,
+        Model::Bonded,
+        settings.tol,
+    );
+    let tension = eq.contacts.iter().filter(|c| c.force < 0.0).count();
+    if let Some(o) = eq.diagnostics.as_object_mut() {
+        o.insert("bonds_in_tension".into(), json!(tension));
+    }
+    if eq.status == Status::Converged && modes > 0 {
+        eq.status = Status::ZeroModes;
+    }
+    Ok(eq)
+}
+
+/// Inertia of the stage-1 network after the one-sided walls that would have
+/// to pull are let go; and how many there were.
+fn placed_network_modes(e: &Energy) -> std::result::Result<(usize, newton::Inertia), String> {
+    use crate::container::Wall;
+    let n = e.n();
+    let u0 = vec![0.0; 2 * n];
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    let base = e.hessian(&u0, true);
+    // One-sided walls the disks touch as placed (stage-1 overlap is 0 up to round-off).
+    let mut touching = Vec::new();
+    for i in 0..n {
+        for w in Wall::ALL {
+            let bonded = e.wall_bonds[i] & super::energy::wall_bit(w) != 0;
+            let (o, dir) = e.wall_term(&u0, i, w);
+            if !bonded && o > -1e-9 * rmin {
+                touching.push((i, o, dir));
+            }
+        }
+    }
+    let wall_entry = |&(i, _, dir): &(usize, f64, [f64; 2])| {
+        let c = if dir[0] != 0.0 { 2 * i } else { 2 * i + 1 };
+        (c, c, e.k)
+    };
+    let mut closed = base.clone();
+    closed.extend(touching.iter().map(wall_entry));
+    closed.extend((0..2 * n).map(|k| (k, k, 1e-9 * e.k)));
+    let mut grad = vec![0.0; 2 * n];
+    e.gradient(&u0, &mut grad);
+    let mut d: Vec<f64> = grad.iter().map(|g| -g).collect();
+    newton::Factoriser::default().solve(2 * n, &closed, &mut d)?;
+    let holding: Vec<_> = touching
+        .iter()
+        .filter(|(i, o, dir)| o + dir[0] * d[2 * i] + dir[1] * d[2 * i + 1] > 0.0)
+        .copied()
+        .collect();
+    let mut open = base;
+    open.extend(holding.iter().map(wall_entry));
+    let i = inertia(2 * n, &open, ZERO_TOL * e.k)?;
+    Ok((touching.len() - holding.len(), i))
 }

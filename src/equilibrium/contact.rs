@@ -81,6 +81,7 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         "capped_steps": out.capped_steps,
         "backtracks": out.backtracks,
         "regularisation_over_k_n": ns.reg,
+        "final_shift_over_k_n": out.final_shift_over_k,
         "step_cap_m": ns.step_cap,
         "failure": out.failure,
     });
@@ -147,7 +148,10 @@ pub(crate) fn finish(
         .collect();
     let positions: Vec<[f64; 2]> = (0..n).map(|i| e.position(u, i)).collect();
     let max_move_over_r = (0..n)
-        .map(|i| u[2 * i].hypot(u[2 * i + 1]) / bed.disks[i].r)
+        .map(|i| {
+            let d = e.total_displacement(u, i);
+            d[0].hypot(d[1]) / bed.disks[i].r
+        })
         .fold(0.0, f64::max);
     let mut eq = Equilibrium {
         positions,

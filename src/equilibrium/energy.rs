@@ -65,6 +65,8 @@ pub struct Energy {
     /// One-sided contacts between all pairs (contact model), via a Verlet list.
     pub all_pairs: bool,
     verlet: RefCell<Verlet>,
+    /// Folded displacement: the variables `u` are measured from `x0 + shift`.
+    shift: RefCell<Vec<f64>>,
 }
 
 /// `a + b` as an unevaluated sum `s + e`, exactly (Knuth).
@@ -150,6 +152,7 @@ impl Energy {
             wall_bonds: vec![0; n],
             all_pairs: false,
             verlet: RefCell::new(Verlet::default()),
+            shift: RefCell::new(vec![0.0; 2 * n]),
         }
     }
 
@@ -161,15 +164,44 @@ impl Energy {
     /// Absolute centre of disk `i` at displacement `u`.
     #[inline]
     pub fn position(&self, u: &[f64], i: usize) -> [f64; 2] {
-        [self.x0[i][0] + u[2 * i], self.x0[i][1] + u[2 * i + 1]]
+        let sh = self.shift.borrow();
+        [
+            self.x0[i][0] + (sh[2 * i] + u[2 * i]),
+            self.x0[i][1] + (sh[2 * i + 1] + u[2 * i + 1]),
+        ]
+    }
+
+    /// Displacement of disk `i` from its stage-1 position.
+    pub fn total_displacement(&self, u: &[f64], i: usize) -> [f64; 2] {
+        let sh = self.shift.borrow();
+        [sh[2 * i] + u[2 * i], sh[2 * i + 1] + u[2 * i + 1]]
+    }
+
+    /// Moves `u` into the reference frame exactly (`shift + u` as a
+    /// rounded sum plus its exact error, which stays in `u`). The variable
+    /// itself is quantised at 1e-16 of its size: after a rearrangement of ten
+    /// radii that is 5e-19 m, and `k_n` times it is 5e-9 of a grain's weight.
+    /// Folding keeps `u` small, so the resolution follows the last steps.
+    pub fn fold(&self, u: &mut [f64]) {
+        let mut sh = self.shift.borrow_mut();
+        for (s, v) in sh.iter_mut().zip(u.iter_mut()) {
+            let (a, b) = two_sum(*s, *v);
+            *s = a;
+            *v = b;
+        }
+        // The list was built in the old frame.
+        self.verlet.borrow_mut().u_build.clear();
     }
 
     /// Pair vector `p_j - p_i` in displacement form.
     #[inline]
     fn pair_vector(&self, u: &[f64], i: usize, j: usize) -> [f64; 2] {
+        let sh = self.shift.borrow();
         [
-            (self.x0[j][0] - self.x0[i][0]) + (u[2 * j] - u[2 * i]),
-            (self.x0[j][1] - self.x0[i][1]) + (u[2 * j + 1] - u[2 * i + 1]),
+            (self.x0[j][0] - self.x0[i][0]) + (sh[2 * j] - sh[2 * i]) + (u[2 * j] - u[2 * i]),
+            (self.x0[j][1] - self.x0[i][1])
+                + (sh[2 * j + 1] - sh[2 * i + 1])
+                + (u[2 * j + 1] - u[2 * i + 1]),
         ]
     }
 
@@ -183,10 +215,24 @@ impl Energy {
     /// and 1e-8 of a 40 um one, above the 1e-9 residual tolerance.
     #[inline]
     pub fn pair_geometry(&self, u: &[f64], i: usize, j: usize) -> ([f64; 2], f64, f64) {
-        let (hx, ex) = two_sum(self.x0[j][0], -self.x0[i][0]);
-        let (hy, ey) = two_sum(self.x0[j][1], -self.x0[i][1]);
-        let lx = ex + (u[2 * j] - u[2 * i]);
-        let ly = ey + (u[2 * j + 1] - u[2 * i + 1]);
+        // Stage-1 difference and displacement difference, both exact, then
+        // their sum as hi + lo: after a rearrangement of ten radii a rounded
+        // `u_j - u_i` alone would leave 5e-9 of the weight as force noise.
+        let (hx0, ex0) = two_sum(self.x0[j][0], -self.x0[i][0]);
+        let (hy0, ey0) = two_sum(self.x0[j][1], -self.x0[i][1]);
+        let sh = self.shift.borrow();
+        let (hsx, esx) = two_sum(sh[2 * j], -sh[2 * i]);
+        let (hsy, esy) = two_sum(sh[2 * j + 1], -sh[2 * i + 1]);
+        drop(sh);
+        let (hux0, eux0) = two_sum(u[2 * j], -u[2 * i]);
+        let (huy0, euy0) = two_sum(u[2 * j + 1], -u[2 * i + 1]);
+        let (hux, eux1) = two_sum(hsx, hux0);
+        let (huy, euy1) = two_sum(hsy, huy0);
+        let (eux, euy) = (eux1 + (esx + eux0), euy1 + (esy + euy0));
+        let (hx, sx) = two_sum(hx0, hux);
+        let (hy, sy) = two_sum(hy0, huy);
+        let lx = sx + (ex0 + eux);
+        let ly = sy + (ey0 + euy);
         let d = [hx + lx, hy + ly];
         let l = d[0].hypot(d[1]);
         let (rest_h, rest_l) = two_sum(self.r[i], self.r[j]);
@@ -319,7 +365,10 @@ impl Energy {
     #[inline]
     fn wall_overlap(&self, u: &[f64], i: usize, w: Wall, _p: [f64; 2]) -> (f64, [f64; 2]) {
         let (o0, dir) = wall_geometry(w, self.width, self.x0[i][0], self.x0[i][1], self.r[i]);
-        (o0 + dir[0] * u[2 * i] + dir[1] * u[2 * i + 1], dir)
+        let sh = self.shift.borrow();
+        // Each sum ends near zero at contact, so each is nearly exact.
+        let o1 = o0 + (dir[0] * sh[2 * i] + dir[1] * sh[2 * i + 1]);
+        (o1 + (dir[0] * u[2 * i] + dir[1] * u[2 * i + 1]), dir)
     }
 
     /// Total energy at `u` (J): springs plus `m g y` with absolute heights.
@@ -334,7 +383,7 @@ impl Energy {
         });
         self.for_each_wall(u, |_, _, o, _, _| e += 0.5 * self.k * o * o);
         for i in 0..self.n() {
-            e += self.m[i] * self.g * (self.x0[i][1] + u[2 * i + 1]);
+            e += self.m[i] * self.g * self.position(u, i)[1];
         }
         e
     }
@@ -424,14 +473,52 @@ impl Energy {
     /// stiffness `-k o / d (I - n n^T)` of compressed springs (a Gauss-Newton
     /// matrix, positive semidefinite); `exact = true` keeps it.
     pub fn hessian(&self, u: &[f64], exact: bool) -> Vec<(usize, usize, f64)> {
-        self.ensure_list(&[u]);
+        self.hessian_ahead(u, exact, None, 0.0).0
+    }
+
+    /// The Hessian with one-sided walls counted as closed where the disk
+    /// touches them within `gap` (m): the stiffness of the contact network
+    /// as placed (stage-1 wall contacts sit at exactly zero overlap).
+    pub fn hessian_touching(&self, u: &[f64], gap: f64) -> Vec<(usize, usize, f64)> {
+        self.hessian_ahead(u, true, None, gap).0
+    }
+
+    /// [`Energy::hessian`], with the one-sided terms that would be
+    /// compressed after the step `ahead` (to first order) included as if
+    /// closed. Also returns a signature of the included term set, so a
+    /// caller can iterate until the set it assumed is the set it gets.
+    pub fn hessian_ahead(
+        &self,
+        u: &[f64],
+        exact: bool,
+        ahead: Option<&[f64]>,
+        wall_gap: f64,
+    ) -> (Vec<(usize, usize, f64)>, u64) {
+        match ahead {
+            Some(a) => {
+                let trial: Vec<f64> = u.iter().zip(a).map(|(x, y)| x + y).collect();
+                self.ensure_list(&[u, &trial]);
+            }
+            None => self.ensure_list(&[u]),
+        }
+        let mut sig: u64 = 0;
+        let mix = |sig: &mut u64, a: usize, b: usize| {
+            let h = (a as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                ^ (b as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+            *sig = sig.wrapping_add(h.rotate_left(17) ^ h);
+        };
         let mut t = Vec::with_capacity(12 * self.n());
         self.for_each_pair(|i, j, _, two| {
             let (d, l, o) = self.pair_geometry(u, i, j);
-            if !(two || o > 0.0) {
+            let n = [d[0] / l, d[1] / l];
+            let closing = ahead.is_some_and(|a| {
+                let rel = [a[2 * j] - a[2 * i], a[2 * j + 1] - a[2 * i + 1]];
+                o - (n[0] * rel[0] + n[1] * rel[1]) > 0.0
+            });
+            if !(two || o > 0.0 || closing) {
                 return;
             }
-            let n = [d[0] / l, d[1] / l];
+            mix(&mut sig, i, j);
             let mut geo = -o / l;
             if !exact {
                 geo = geo.max(0.0);
@@ -455,11 +542,20 @@ impl Energy {
                 }
             }
         });
-        self.for_each_wall(u, |i, _, _, dir, _| {
-            let c = if dir[0] != 0.0 { 2 * i } else { 2 * i + 1 };
-            t.push((c, c, self.k));
-        });
-        t
+        for i in 0..self.n() {
+            for w in Wall::ALL {
+                let two = self.wall_bonds[i] & wall_bit(w) != 0;
+                let (o, dir) = self.wall_overlap(u, i, w, [0.0; 2]);
+                let closing =
+                    ahead.is_some_and(|a| o + dir[0] * a[2 * i] + dir[1] * a[2 * i + 1] > 0.0);
+                if two || o > 0.0 || closing || (wall_gap > 0.0 && o > -wall_gap) {
+                    mix(&mut sig, i, usize::MAX - w as usize);
+                    let c = if dir[0] != 0.0 { 2 * i } else { 2 * i + 1 };
+                    t.push((c, c, self.k));
+                }
+            }
+        }
+        (t, sig)
     }
 
     /// Forces of every spring and wall term that carries one at `u`, in

@@ -99,13 +99,34 @@ impl Gradient for Scaled<'_> {
 /// Solves the contact model with L-BFGS.
 pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let e = Energy::contact(bed);
-    let n = bed.disks.len();
+    let (u, status, iterations, diag) = minimise(&e, settings.tol, settings.max_iter);
+    finish(
+        bed,
+        &e,
+        &u,
+        status,
+        SolverKind::Lbfgs,
+        iterations,
+        diag,
+        Model::Contact,
+        settings.tol,
+    )
+}
+
+/// Minimises `e` from the stage-1 positions until the max scaled gradient
+/// is below `tol / 4`: displacements, status, iterations, diagnostics.
+pub fn minimise(
+    e: &Energy,
+    tol: f64,
+    max_iter: Option<usize>,
+) -> (Vec<f64>, Status, usize, serde_json::Value) {
+    let n = e.n();
     let g = if e.g > 0.0 { e.g } else { 1.0 };
     let mean_m = e.m.iter().sum::<f64>() / n as f64;
     let min_m = e.m.iter().copied().fold(f64::INFINITY, f64::min);
     let len = mean_m * g / e.k;
-    let target = 0.25 * settings.tol;
-    let max_iter = settings.max_iter.unwrap_or(200_000) as u64;
+    let target = 0.25 * tol;
+    let max_iter = max_iter.unwrap_or(200_000) as u64;
     let mut u = vec![0.0; 2 * n];
     let mut grad = vec![0.0; 2 * n];
     let (mut iterations, mut runs, mut evaluations, mut line_search_exits) =
@@ -124,7 +145,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let best = RefCell::new((0.0, vec![0.0; 2 * n]));
         let evals = RefCell::new(0usize);
         let problem = Scaled {
-            e: &e,
+            e,
             base: u.clone(),
             len,
             best: &best,
@@ -185,15 +206,5 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         "length_scale_m": len,
         "failure": failure,
     });
-    finish(
-        bed,
-        &e,
-        &u,
-        status,
-        SolverKind::Lbfgs,
-        iterations as usize,
-        diag,
-        Model::Contact,
-        settings.tol,
-    )
+    (u, status, iterations as usize, diag)
 }

@@ -56,6 +56,10 @@ pub struct NewtonOutcome {
     pub backtracks: usize,
     /// Why it failed, if it did.
     pub failure: Option<String>,
+    /// Active-set predictions (re-solves with the springs a step would close).
+    pub predictions: usize,
+    /// Levenberg-Marquardt shift at the end, over `k_n`.
+    pub final_shift_over_k: f64,
 }
 
 /// Sparse `LL^T` with the symbolic analysis kept while the pattern repeats.
@@ -133,10 +137,17 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
         capped_steps: 0,
         backtracks: 0,
         failure: None,
+        final_shift_over_k: 0.0,
+        predictions: 0,
     };
     e.gradient(&u, &mut g);
-    let lambda = s.reg * e.k;
+    let lambda_min = s.reg * e.k;
+    let mut lambda = lambda_min;
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
     for it in 0..=s.max_iter {
+        if max_move(&u) > 1e-4 * rmin {
+            e.fold(&mut u);
+        }
         out.residual = e.residual(&g);
         if out.residual <= s.tol {
             out.status = Status::Converged;
@@ -147,21 +158,50 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
             out.iterations = it;
             break;
         }
-        // Newton direction: exact Hessian if it is positive definite, else Gauss-Newton.
-        let mut d: Vec<f64> = g.iter().map(|v| -v).collect();
+        // Newton direction: exact Hessian if it is positive definite, else
+        // Gauss-Newton; Levenberg-Marquardt shift raised until no disk moves
+        // more than the cap. A larger shift only shortens the soft
+        // directions (free or sliding disks, step ~ force / shift), stiff
+        // ones keep their Newton step: capping by scaling the whole step
+        // instead throttles the bed by its softest disk.
+        //
+        // Active set: the springs compressed now plus those the step itself
+        // would close (linearised), iterated until the set assumed is the
+        // set predicted. A Newton model without the contacts about to form
+        // overshoots into them: a stage-1 bed starts with every contact at
+        // exactly zero overlap.
+        let mut d: Vec<f64> = Vec::new();
         let mut solved = false;
-        for exact in [true, false] {
-            let mut trip = e.hessian(&u, exact);
-            trip.extend((0..n).map(|k| (k, k, lambda)));
-            let mut rhs = d.clone();
-            if fac.solve(n, &trip, &mut rhs).is_ok() {
-                d = rhs;
-                solved = true;
-                if !exact {
-                    out.gauss_newton_steps += 1;
+        let mut ahead: Option<Vec<f64>> = None;
+        let mut last_sig = None;
+        'shift: for _ in 0..40 {
+            for exact in [true, false] {
+                let (mut trip, sig) = e.hessian_ahead(&u, exact, ahead.as_deref(), 0.0);
+                trip.extend((0..n).map(|k| (k, k, lambda)));
+                let mut rhs: Vec<f64> = g.iter().map(|v| -v).collect();
+                if fac.solve(n, &trip, &mut rhs).is_ok() {
+                    if !exact {
+                        out.gauss_newton_steps += 1;
+                    }
+                    let mv = max_move(&rhs);
+                    d = rhs;
+                    solved = true;
+                    if mv > s.step_cap {
+                        out.capped_steps += 1;
+                        lambda *= 4.0 * mv / s.step_cap;
+                        continue 'shift;
+                    }
+                    if last_sig != Some(sig) && out.predictions < 8 * (it + 1) {
+                        last_sig = Some(sig);
+                        out.predictions += 1;
+                        ahead = Some(d.clone());
+                        continue 'shift;
+                    }
+                    break 'shift;
                 }
-                break;
             }
+            // Neither factorised: more shift.
+            lambda *= 100.0;
         }
         if !solved {
             out.failure = Some("neither the Hessian nor the Gauss-Newton matrix factorised".into());
@@ -180,7 +220,6 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
             let f = s.step_cap / mv;
             d.iter_mut().for_each(|v| *v *= f);
             slope *= f;
-            out.capped_steps += 1;
         }
         // Line search. Armijo on the difference-form energy change; near the
         // optimum that change is below round-off even in difference form, so a
@@ -188,7 +227,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
         let mut t = 1.0;
         let mut accepted = false;
         let res0 = out.residual;
-        for _ in 0..60 {
+        for _ in 0..30 {
             let du: Vec<f64> = d.iter().map(|v| t * v).collect();
             let de = e.delta(&u, &du);
             let trial: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + b).collect();
@@ -197,6 +236,9 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
             let armijo = de <= 1e-4 * t * slope;
             let flat = slope1.abs() <= 0.5 * slope.abs() && e.residual(&g1) < res0;
             if armijo || flat {
+                if t == 1.0 {
+                    lambda = (0.1 * lambda).max(lambda_min);
+                }
                 u = trial;
                 std::mem::swap(&mut g, &mut g1);
                 accepted = true;
@@ -213,14 +255,135 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
             t = ts.clamp(0.1 * t, 0.5 * t);
         }
         if !accepted {
+            lambda *= 10.0;
+        }
+        if !accepted && lambda > 1e6 * e.k {
             out.failure = Some(format!("line search stalled at iteration {it}"));
             out.status = Status::NumericalFailure;
             out.iterations = it;
             break;
         }
     }
+    out.final_shift_over_k = lambda / e.k;
     out.symbolic_analyses = fac.analyses;
     out.factorisations = fac.numeric;
     out.u = u;
     out
+}
+
+/// Inertia of a symmetric matrix around zero: how many eigenvalues lie
+/// below `-tol` (negative curvature) and within `[-tol, tol]` (zero modes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Inertia {
+    /// Eigenvalues `< -tol`.
+    pub negative: usize,
+    /// Eigenvalues in `[-tol, tol]`.
+    pub zero: usize,
+    /// How it was computed: `"dense-eigen"` or `"sparse-ldlt-shifted"`.
+    pub method: &'static str,
+}
+
+/// Largest dimension for which [`inertia`] computes all eigenvalues densely.
+pub const DENSE_INERTIA_MAX: usize = 1200;
+
+/// Inertia of the matrix given by its lower-triangle triplets. Small
+/// matrices: all eigenvalues (faer's dense self-adjoint solver). Larger ones:
+/// Sylvester's law on two sparse `LDL^T` factorisations, of `A + tol I`
+/// (negative pivots = eigenvalues below `-tol`) and `A - tol I` (below
+/// `+tol`); the shifts keep the factorised matrices away from singular.
+pub fn inertia(n: usize, trip: &[(usize, usize, f64)], tol: f64) -> Result<Inertia, String> {
+    if n <= DENSE_INERTIA_MAX {
+        let mut a = faer::Mat::<f64>::zeros(n, n);
+        for &(r, c, v) in trip {
+            a[(r, c)] += v;
+            if r != c {
+                a[(c, r)] += v;
+            }
+        }
+        let ev = a
+            .self_adjoint_eigenvalues(Side::Lower)
+            .map_err(|e| format!("{e:?}"))?;
+        return Ok(Inertia {
+            negative: ev.iter().filter(|&&x| x < -tol).count(),
+            zero: ev.iter().filter(|&&x| x.abs() <= tol).count(),
+            method: "dense-eigen",
+        });
+    }
+    let below = |shift: f64| -> Result<usize, String> {
+        let mut t: Vec<Triplet<usize, usize, f64>> = trip
+            .iter()
+            .map(|&(r, c, v)| Triplet::new(r, c, v))
+            .collect();
+        t.extend((0..n).map(|k| Triplet::new(k, k, shift)));
+        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t)
+            .map_err(|e| format!("{e:?}"))?;
+        negative_pivots(&a)
+    };
+    let neg = below(tol)?;
+    let upto = below(-tol)?;
+    Ok(Inertia {
+        negative: neg,
+        zero: upto.saturating_sub(neg),
+        method: "sparse-ldlt-shifted",
+    })
+}
+
+/// Number of negative pivots of an unpivoted sparse `LDL^T` of `a` (lower triangle).
+fn negative_pivots(a: &SparseColMat<usize, f64>) -> Result<usize, String> {
+    use faer::Par;
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+    use faer::sparse::linalg::cholesky::{
+        CholeskySymbolicParams, SymbolicCholeskyRaw, SymmetricOrdering,
+        factorize_symbolic_cholesky, supernodal::SupernodalLdltRef,
+    };
+    let n = a.nrows();
+    let sym = factorize_symbolic_cholesky(
+        a.symbolic(),
+        Side::Lower,
+        SymmetricOrdering::Amd,
+        CholeskySymbolicParams::default(),
+    )
+    .map_err(|e| format!("{e:?}"))?;
+    let mut l = vec![0.0f64; sym.len_val()];
+    let par = Par::Seq;
+    let mut mem =
+        MemBuffer::new(sym.factorize_numeric_ldlt_scratch::<f64>(par, Default::default()));
+    sym.factorize_numeric_ldlt(
+        &mut l,
+        a.as_ref(),
+        Side::Lower,
+        LdltRegularization::default(),
+        par,
+        MemStack::new(&mut mem),
+        Default::default(),
+    )
+    .map_err(|e| format!("{e:?}"))?;
+    let mut d = Vec::with_capacity(n);
+    match sym.raw() {
+        SymbolicCholeskyRaw::Simplicial(s) => {
+            let (cp, ri) = (s.col_ptr(), s.row_idx());
+            for j in 0..n {
+                for k in cp[j]..cp[j + 1] {
+                    if ri[k] == j {
+                        d.push(l[k]);
+                    }
+                }
+            }
+        }
+        SymbolicCholeskyRaw::Supernodal(s) => {
+            let f = SupernodalLdltRef::new(s, &l);
+            for k in 0..s.n_supernodes() {
+                let node = f.supernode(k);
+                let v = node.val();
+                for c in 0..v.ncols() {
+                    d.push(v[(c, c)]);
+                }
+            }
+        }
+    }
+    if d.len() != n || d.iter().any(|x| !x.is_finite()) {
+        return Err("LDL^T pivots are not all finite".into());
+    }
+    Ok(d.iter().filter(|&&x| x < 0.0).count())
 }

@@ -229,7 +229,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
     let radius_max = 0.05 * rmin;
     let mut radius = radius_max;
-    let target = 0.25 * settings.tol;
+    let target = 0.5 * settings.tol;
     let max_outer = settings.max_iter.unwrap_or(500);
     let mut u = vec![0.0; 2 * n];
     let mut grad = vec![0.0; 2 * n];
@@ -242,6 +242,10 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     while outer < max_outer {
         if res <= target {
             status = Status::Converged;
+            break;
+        }
+        if res < 1e-6 && outer > 0 && radius < 1e-9 * rmin {
+            // The QP has stopped improving: polish below.
             break;
         }
         outer += 1;
@@ -271,14 +275,52 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             rejected += 1;
             radius *= 0.25;
             if radius < 1e-14 * rmin {
-                failure = Some("trust region collapsed".into());
-                status = Status::NumericalFailure;
+                if res >= 1e-4 {
+                    failure = Some("trust region collapsed".into());
+                    status = Status::NumericalFailure;
+                }
                 break;
             }
         }
     }
-    let _ = grad;
+    // Polish. Clarabel's accuracy (~1e-10 of the mean weight on the scaled
+    // problem, worse per light grain) leaves a residual floor near 1e-9; the
+    // QP has found the active set, so solve its equality system exactly
+    // (the KKT system of the QP with those rows as equalities, i.e. the
+    // Hessian of the springs the QP compressed) for a few steps while the
+    // residual falls. Reported as `polish_steps`.
+    let mut polish_steps = 0;
+    if status != Status::Converged && res < 1e-4 {
+        let mut fac = Factoriser::default();
+        for _ in 0..10 {
+            if res <= target {
+                status = Status::Converged;
+                break;
+            }
+            let mut trip = e.hessian(&u, true);
+            trip.extend((0..2 * n).map(|k| (k, k, 1e-9 * e.k)));
+            let mut d: Vec<f64> = grad.iter().map(|v| -v).collect();
+            if fac.solve(2 * n, &trip, &mut d).is_err() {
+                break;
+            }
+            let trial: Vec<f64> = u.iter().zip(&d).map(|(a, b)| a + b).collect();
+            let mut g1 = vec![0.0; 2 * n];
+            e.gradient(&trial, &mut g1);
+            let res1 = e.residual(&g1);
+            if !(res1 < res) {
+                break;
+            }
+            polish_steps += 1;
+            u = trial;
+            grad = g1;
+            res = res1;
+        }
+        if res <= target {
+            status = Status::Converged;
+        }
+    }
     let diag = json!({
+        "polish_steps": polish_steps,
         "outer_steps": outer,
         "interior_point_iterations": ip_iterations,
         "rejected_steps": rejected,
@@ -404,9 +446,7 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         status,
         solver: SolverKind::Qp,
         iterations: outer,
-        energy: (0..n)
-            .map(|i| e.m[i] * e.g * (e.x0[i][1] + u[2 * i + 1]))
-            .sum(),
+        energy: (0..n).map(|i| e.m[i] * e.g * e.position(&u, i)[1]).sum(),
         diagnostics: serde_json::Value::Null,
     };
     let residual = crate::balance::residuals(&eq.applied_to(bed, Model::Rigid)).max();
