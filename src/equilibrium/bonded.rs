@@ -76,7 +76,7 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     // solve the linear statics once, let go of the walls that would pull, and
     // count the zero modes left (a floor row that can slide, held sideways by
     // nothing).
-    match placed_network_modes(&e) {
+    match placed_network_modes(&Energy::bonded(bed, settings.bonded_walls)) {
         Ok((pulling, i)) => {
             obj.insert("stage1_walls_pulling".into(), json!(pulling));
             obj.insert("stage1_hessian_negative".into(), json!(i.negative));
@@ -131,7 +131,8 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
 }
 
 /// Inertia of the stage-1 network after the one-sided walls that would have
-/// to pull are let go; and how many there were.
+/// to pull are let go; and how many there were. `e` must be fresh (not
+/// folded by a solve), so that `u = 0` is the stage-1 configuration.
 fn placed_network_modes(e: &Energy) -> std::result::Result<(usize, newton::Inertia), String> {
     use crate::container::Wall;
     let n = e.n();
