@@ -165,7 +165,7 @@ pub(crate) fn finish(
         diagnostics: serde_json::Value::Null,
     };
     let residual = crate::balance::residuals(&eq.applied_to(bed, model)).max();
-    if eq.status == Status::Converged && !(residual <= tol) {
+    if eq.status == Status::Converged && (residual > tol || residual.is_nan()) {
         eq.status = Status::MaxIterations;
     }
     if let Some(obj) = diag.as_object_mut() {

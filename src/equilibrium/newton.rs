@@ -210,7 +210,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
             break;
         }
         let mut slope = dot(&g, &d);
-        if !(slope < 0.0) {
+        if slope >= 0.0 || slope.is_nan() {
             // Not a descent direction (round-off at a zero mode): steepest descent.
             d = g.iter().map(|v| -v / e.k).collect();
             slope = dot(&g, &d);

@@ -122,13 +122,13 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
     for (k, term) in t.iter().enumerate() {
         match *term {
             Term::Pair { i, j, o, n: nn } => {
-                for a in 0..2 {
+                for (a, &na) in nn.iter().enumerate() {
                     ai.push(row);
                     aj.push(2 * j + a);
-                    av.push(-nn[a]);
+                    av.push(-na);
                     ai.push(row);
                     aj.push(2 * i + a);
-                    av.push(nn[a]);
+                    av.push(na);
                 }
                 if !rigid {
                     ai.push(row);
@@ -138,11 +138,11 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
                 b.push(-o / len);
             }
             Term::Wall { i, o, dir, .. } => {
-                for a in 0..2 {
-                    if dir[a] != 0.0 {
+                for (a, &da) in dir.iter().enumerate() {
+                    if da != 0.0 {
                         ai.push(row);
                         aj.push(2 * i + a);
-                        av.push(dir[a]);
+                        av.push(da);
                     }
                 }
                 if !rigid {
@@ -307,7 +307,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             let mut g1 = vec![0.0; 2 * n];
             e.gradient(&trial, &mut g1);
             let res1 = e.residual(&g1);
-            if !(res1 < res) {
+            if res1 >= res || res1.is_nan() {
                 break;
             }
             polish_steps += 1;
@@ -450,7 +450,7 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         diagnostics: serde_json::Value::Null,
     };
     let residual = crate::balance::residuals(&eq.applied_to(bed, Model::Rigid)).max();
-    if eq.status == Status::Converged && !(residual <= settings.tol) {
+    if eq.status == Status::Converged && (residual > settings.tol || residual.is_nan()) {
         eq.status = Status::MaxIterations;
     }
     eq.diagnostics = json!({
