@@ -265,7 +265,8 @@ fn newton_lbfgs_and_qp_agree_on_a_crystal_of_fifty_three_disks() {
 }
 
 /// Stage-2 timings and iterations by hand:
-/// `GRANPACK_N=1000 GRANPACK_SOLVER=newton cargo test --release --test contact timing -- --ignored --nocapture`.
+/// `GRANPACK_N=1000 GRANPACK_MODEL=contact GRANPACK_SOLVER=newton cargo test --release --test contact timing -- --ignored --nocapture`
+/// (models `contact`, `rigid`, `bonded`, `bonded-walls`; solvers `newton`, `lbfgs`, `qp`).
 #[test]
 #[ignore]
 fn timing() {
@@ -273,8 +274,10 @@ fn timing() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(1000);
-    let model = match std::env::var("GRANPACK_MODEL").as_deref() {
-        Ok("rigid") => Model::Rigid,
+    let model_name = std::env::var("GRANPACK_MODEL").unwrap_or_default();
+    let model = match model_name.as_str() {
+        "rigid" => Model::Rigid,
+        "bonded" | "bonded-walls" => Model::Bonded,
         _ => Model::Contact,
     };
     let solver = match std::env::var("GRANPACK_SOLVER").as_deref() {
@@ -289,6 +292,7 @@ fn timing() {
         &EquilibriumSettings {
             model,
             solver: Some(solver),
+            bonded_walls: model_name == "bonded-walls",
             ..Default::default()
         },
     )
