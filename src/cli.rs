@@ -29,6 +29,10 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Picture of a bed file.
     Render(RenderArgs),
+    /// Many front seeds: packing-fraction statistics (parallel; shardable).
+    Ensemble(Box<EnsembleArgs>),
+    /// Combine shard tables of `ensemble --shard` into one table and summary.
+    EnsembleMerge(MergeArgs),
 }
 
 /// Lengths take unit suffixes: `40um`, `0.4mm`, `0.01` (metres).
@@ -65,7 +69,7 @@ fn dist(s: &str) -> Result<(DistKind, Option<PathBuf>), String> {
 pub enum OrderArg {
     /// Lowest pocket first.
     Lowest,
-    /// Left to right in turn (the paper).
+    /// Pockets in turn along the front (the paper), alternating direction each sweep.
     Sweep,
 }
 
@@ -117,14 +121,75 @@ pub enum MassArg {
     Disk,
 }
 
-/// `generate` options. Every option left out keeps its default (or the value
-/// recorded in the `--from` bed).
+/// `generate` options.
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
 pub struct GenerateArgs {
     /// Re-run the settings recorded in this bed file (other options override them).
     #[arg(long, value_name = "BED")]
     pub from: Option<PathBuf>,
+    /// The bed's options.
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
+    #[arg(long, value_name = "FILE")]
+    pub out: Vec<PathBuf>,
+    /// Also write an SVG picture here [default: bed.svg when --out is not given].
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+    /// Leave the wall-clock times out, so equal runs give byte-identical files.
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `ensemble` options.
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct EnsembleArgs {
+    /// Number of runs (beds) in the whole ensemble.
+    #[arg(long, default_value_t = 20)]
+    pub runs: usize,
+    /// Run only shard K of N (runs i with i mod N = K - 1), e.g. for a job array.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// The bed's options (`--seed` is the master seed).
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Per-run table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+    /// Leave the wall-clock times out of the table (byte-identical tables).
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors (no progress bar).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `ensemble-merge` options.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard tables written by `ensemble --shard`.
+    #[arg(required = true)]
+    pub tables: Vec<PathBuf>,
+    /// Merged table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+}
+
+/// Options that define a bed. Every option left out keeps its default (or
+/// the value recorded in the `--from` bed).
+#[derive(Debug, Args)]
+pub struct BedArgs {
     /// Number of disks [default: 1000].
     #[arg(long)]
     pub n: Option<usize>,
@@ -206,18 +271,6 @@ pub struct GenerateArgs {
     /// Iteration cap of the stage-2 solver.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
-    #[arg(long, value_name = "FILE")]
-    pub out: Vec<PathBuf>,
-    /// Also write an SVG picture here [default: bed.svg when --out is not given].
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
-    /// Leave the wall-clock times out, so equal runs give byte-identical files.
-    #[arg(long)]
-    pub no_timing: bool,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    pub quiet: bool,
 }
 
 /// `verify` options.
@@ -243,7 +296,7 @@ pub struct RenderArgs {
     pub forces: bool,
 }
 
-impl GenerateArgs {
+impl BedArgs {
     /// Applies the options given over `base` (defaults, or a bed's recorded settings).
     pub fn apply(&self, mut s: GenerateSettings) -> GenerateSettings {
         macro_rules! set {

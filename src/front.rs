@@ -12,7 +12,7 @@ pub enum Order {
     /// Lowest pocket first (priority queue keyed by the landing height of a reference radius).
     #[default]
     Lowest,
-    /// The paper's "in turn": pockets left to right, restarting at the left wall after the right.
+    /// The paper's "in turn": pockets one after another along the front; successive sweeps alternate direction (a one-way sweep builds a ramp).
     Sweep,
 }
 

@@ -11,6 +11,7 @@
 pub mod balance;
 pub mod bed;
 pub mod container;
+pub mod ensemble;
 pub mod equilibrium;
 pub mod error;
 pub mod front;

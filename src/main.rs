@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use cli::{Cli, Command, GenerateArgs, RenderArgs, VerifyArgs};
+use cli::{Cli, Command, EnsembleArgs, GenerateArgs, MergeArgs, RenderArgs, VerifyArgs};
 use granpack::equilibrium::Status;
 use granpack::pipeline::GenerateSettings;
 
@@ -46,6 +46,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Generate(args) => generate(&args),
         Command::Verify(args) => verify(&args),
         Command::Render(args) => render(&args),
+        Command::Ensemble(args) => ensemble(&args),
+        Command::EnsembleMerge(args) => ensemble_merge(&args),
     }
 }
 
@@ -59,7 +61,7 @@ fn generate(args: &GenerateArgs) -> Result<ExitCode> {
         }
         None => GenerateSettings::default(),
     };
-    let settings = args.apply(base);
+    let settings = args.bed.apply(base);
     let mut outs: Vec<PathBuf> = args.out.clone();
     let svg = match (&args.svg, outs.is_empty()) {
         (Some(p), _) => Some(p.clone()),
@@ -161,4 +163,72 @@ fn render(args: &RenderArgs) -> Result<ExitCode> {
 
 fn display(p: &Path) -> String {
     p.display().to_string()
+}
+
+fn ensemble(args: &EnsembleArgs) -> Result<ExitCode> {
+    let settings = args.bed.apply(GenerateSettings::default());
+    let shard = match &args.shard {
+        Some(s) => granpack::ensemble::Shard::parse(s)?,
+        None => granpack::ensemble::Shard::ALL,
+    };
+    let hist = args
+        .hist
+        .clone()
+        .unwrap_or_else(|| args.csv.with_extension("svg"));
+    granpack::io::Format::from_path(&hist)?;
+    let mine = (0..args.runs).filter(|&i| shard.contains(i)).count() as u64;
+    // A progress bar on a terminal only (indicatif hides it otherwise).
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(mine)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let records =
+        granpack::ensemble::run(&settings, args.runs, shard, !args.no_timing, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    finish_ensemble(&records, &args.csv, &hist, args.quiet)
+}
+
+fn ensemble_merge(args: &MergeArgs) -> Result<ExitCode> {
+    let parts = args
+        .tables
+        .iter()
+        .map(|p| granpack::ensemble::read_csv(p))
+        .collect::<granpack::Result<Vec<_>>>()?;
+    let records = granpack::ensemble::merge(parts)?;
+    let hist = args
+        .hist
+        .clone()
+        .unwrap_or_else(|| args.csv.with_extension("svg"));
+    finish_ensemble(&records, &args.csv, &hist, false)
+}
+
+fn finish_ensemble(
+    records: &[granpack::ensemble::RunRecord],
+    csv: &Path,
+    hist: &Path,
+    quiet: bool,
+) -> Result<ExitCode> {
+    granpack::io::write_atomic(csv, |w| granpack::ensemble::write_csv(records, w))?;
+    let phi: Vec<f64> = records.iter().filter_map(|r| r.packing_fraction).collect();
+    granpack::io::write_atomic(hist, |w| {
+        granpack::io::plot::histogram(
+            &phi,
+            "packing fraction",
+            "packing fraction over front seeds",
+            w,
+        )
+    })?;
+    if !quiet {
+        print!("{}", granpack::ensemble::summary_text(records));
+        println!("wrote {}, {}", display(csv), display(hist));
+    }
+    Ok(ExitCode::SUCCESS)
 }

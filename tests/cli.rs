@@ -258,3 +258,81 @@ fn verify_finds_a_tampered_bed() {
         "{line}"
     );
 }
+
+#[test]
+fn four_shards_merged_equal_one_ensemble_byte_for_byte_whatever_the_threads() {
+    let dir = tempdir("ensemble");
+    let base = [
+        "ensemble",
+        "--runs",
+        "12",
+        "--model",
+        "none",
+        "--n",
+        "300",
+        "--seed",
+        "5",
+        "--no-timing",
+        "-q",
+    ];
+    let run = |extra: &[&str], threads: &str| {
+        let mut a = base.to_vec();
+        a.extend_from_slice(extra);
+        let o = Command::new(env!("CARGO_BIN_EXE_granpack"))
+            .current_dir(&dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .args(&a)
+            .output()
+            .unwrap();
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    run(&["--csv", "one.csv"], "2");
+    run(&["--csv", "one-thread.csv"], "1");
+    for k in 1..=4 {
+        run(
+            &["--shard", &format!("{k}/4"), "--csv", &format!("s{k}.csv")],
+            "2",
+        );
+    }
+    let o = granpack(
+        &dir,
+        &[
+            "ensemble-merge",
+            "s1.csv",
+            "s2.csv",
+            "s3.csv",
+            "s4.csv",
+            "--csv",
+            "merged.csv",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0));
+    let one = std::fs::read(dir.join("one.csv")).unwrap();
+    assert_eq!(one, std::fs::read(dir.join("merged.csv")).unwrap());
+    assert_eq!(one, std::fs::read(dir.join("one-thread.csv")).unwrap());
+    let text = String::from_utf8(one).unwrap();
+    assert_eq!(text.lines().count(), 13);
+    // Every run's seed is recorded and distinct.
+    let seeds: std::collections::HashSet<_> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).unwrap().to_string())
+        .collect();
+    assert_eq!(seeds.len(), 12);
+    assert!(
+        std::fs::read_to_string(dir.join("one.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
+    assert_eq!(
+        granpack(&dir, &["ensemble", "--runs", "4", "--shard", "5/4"])
+            .status
+            .code(),
+        Some(2)
+    );
+}

@@ -11,6 +11,7 @@ use crate::error::{Error, Result};
 
 pub mod csv;
 pub mod json;
+pub mod plot;
 pub mod svg;
 
 /// Output format, chosen from the file extension.
