@@ -84,6 +84,8 @@ pub enum ArrangeArg {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers of the main sizes and the `--other-*` sizes (needs --laminae, --width).
+    Laminae,
 }
 
 /// Stage-2 model.
@@ -235,6 +237,18 @@ pub struct BedArgs {
     /// Size arrangement [default: random].
     #[arg(long, value_enum)]
     pub arrange: Option<ArrangeArg>,
+    /// Layer thicknesses for `--arrange laminae`: main layers, other layers (e.g. 2mm,1mm).
+    #[arg(long, value_name = "T1,T2")]
+    pub laminae: Option<String>,
+    /// Other layers' distribution [default: the main one's].
+    #[arg(long, value_parser = dist, value_name = "DIST")]
+    pub other_dist: Option<(DistKind, Option<PathBuf>)>,
+    /// Other layers' smallest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmin: Option<f64>,
+    /// Other layers' largest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmax: Option<f64>,
     /// Stage-2 model [default: frictional].
     #[arg(long, value_enum)]
     pub model: Option<ModelArg>,
@@ -298,7 +312,10 @@ pub struct RenderArgs {
 
 impl BedArgs {
     /// Applies the options given over `base` (defaults, or a bed's recorded settings).
-    pub fn apply(&self, mut s: GenerateSettings) -> GenerateSettings {
+    ///
+    /// # Errors
+    /// A malformed `--laminae`.
+    pub fn apply(&self, mut s: GenerateSettings) -> Result<GenerateSettings, granpack::Error> {
         macro_rules! set {
             ($field:expr, $value:expr) => {
                 if let Some(v) = $value {
@@ -336,6 +353,7 @@ impl BedArgs {
                 ArrangeArg::GradedUp => Arrange::GradedUp,
                 ArrangeArg::GradedDown => Arrange::GradedDown,
                 ArrangeArg::File => Arrange::File,
+                ArrangeArg::Laminae => Arrange::Laminae,
             })
         );
         set!(
@@ -375,7 +393,31 @@ impl BedArgs {
         );
         set!(s.equilibrium.tol, self.tol);
         s.equilibrium.max_iter = self.max_iter.or(s.equilibrium.max_iter);
-        s
+        if let Some(spec) = &self.laminae {
+            let bad = || {
+                granpack::Error::setting(
+                    "--laminae",
+                    format!("{spec:?} is not T1,T2 (two lengths, e.g. 2mm,1mm)"),
+                )
+            };
+            let (a, b) = spec.split_once(',').ok_or_else(bad)?;
+            let (a, b) = (length(a).map_err(|_| bad())?, length(b).map_err(|_| bad())?);
+            let mut other = s.sizes.clone();
+            if let Some((kind, file)) = &self.other_dist {
+                other.dist = *kind;
+                other.file = file.clone();
+            }
+            other.rmin = self.other_rmin.or(other.rmin);
+            other.rmax = self.other_rmax.or(other.rmax);
+            // The main distribution's shape parameters do not carry over.
+            (other.mean, other.sd, other.median, other.sigma) = (None, None, None, None);
+            s.packing.laminae = Some(granpack::front::Laminae {
+                thickness: a,
+                other,
+                other_thickness: b,
+            });
+        }
+        Ok(s)
     }
 }
 

@@ -29,6 +29,20 @@ pub enum Arrange {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers: the main size distribution and [`PackingSettings::laminae`]'s.
+    Laminae,
+}
+
+/// Alternating layers of two size distributions (the paper's Fig. 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Laminae {
+    /// Thickness of the layers drawn from the main distribution (m).
+    pub thickness: f64,
+    /// The other layers' size distribution.
+    pub other: crate::sizes::SizeSettings,
+    /// Thickness of the other layers (m).
+    pub other_thickness: f64,
 }
 
 /// Stage-1 settings. Lengths in metres.
@@ -47,6 +61,9 @@ pub struct PackingSettings {
     pub repose_deg: f64,
     /// Size arrangement.
     pub arrange: Arrange,
+    /// Layers for [`Arrange::Laminae`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub laminae: Option<Laminae>,
 }
 
 impl Default for PackingSettings {
@@ -58,6 +75,7 @@ impl Default for PackingSettings {
             order: Order::Lowest,
             repose_deg: 30.0,
             arrange: Arrange::Random,
+            laminae: None,
         }
     }
 }
@@ -76,6 +94,17 @@ impl PackingSettings {
         }
         if let Some(h) = self.height {
             crate::bed::positive("--height", h)?;
+        }
+        if self.arrange == Arrange::Laminae {
+            let l = self.laminae.as_ref().ok_or_else(|| Error::setting("--laminae", "--arrange laminae needs --laminae THICK,OTHER_THICK and the other layers' sizes"))?;
+            crate::bed::positive("--laminae", l.thickness)?;
+            crate::bed::positive("--laminae", l.other_thickness)?;
+            if self.width.is_none() {
+                return Err(Error::setting(
+                    "--width",
+                    "--arrange laminae needs --width (layer thickness is measured across it)",
+                ));
+            }
         }
         if !(self.repose_deg.is_finite() && (0.0..=90.0).contains(&self.repose_deg)) {
             return Err(Error::setting(

@@ -61,7 +61,7 @@ fn generate(args: &GenerateArgs) -> Result<ExitCode> {
         }
         None => GenerateSettings::default(),
     };
-    let settings = args.bed.apply(base);
+    let settings = args.bed.apply(base)?;
     let mut outs: Vec<PathBuf> = args.out.clone();
     let svg = match (&args.svg, outs.is_empty()) {
         (Some(p), _) => Some(p.clone()),
@@ -166,7 +166,7 @@ fn display(p: &Path) -> String {
 }
 
 fn ensemble(args: &EnsembleArgs) -> Result<ExitCode> {
-    let settings = args.bed.apply(GenerateSettings::default());
+    let settings = args.bed.apply(GenerateSettings::default())?;
     let shard = match &args.shard {
         Some(s) => granpack::ensemble::Shard::parse(s)?,
         None => granpack::ensemble::Shard::ALL,

@@ -146,6 +146,31 @@ fn draw_radii(
                 "file order needs --dist file:PATH with one radius per line",
             ));
         }
+        (Arrange::Laminae, _) => {
+            let l = p.laminae.as_ref().expect("validated");
+            let other = SizeSampler::new(&l.other)?;
+            let width = p.width.expect("validated");
+            // A layer ends when its disks would cover its thickness across the
+            // width at the stage-1 packing fraction; the lowest-pocket order fills
+            // bottom-up, so the layers come out at about those heights.
+            let n = p.n.unwrap_or(DEFAULT_N);
+            let (mut out, mut main_layer, mut area) = (Vec::with_capacity(n), true, 0.0);
+            while out.len() < n {
+                let (layer, t) = if main_layer {
+                    (sampler, l.thickness)
+                } else {
+                    (&other, l.other_thickness)
+                };
+                let r = layer.sample(rng)?;
+                out.push(r);
+                area += std::f64::consts::PI * r * r;
+                if area >= DEFAULT_FILL * width * t {
+                    main_layer = !main_layer;
+                    area = 0.0;
+                }
+            }
+            out
+        }
         _ => {
             let n = p.n.unwrap_or(DEFAULT_N);
             (0..n)
@@ -156,7 +181,7 @@ fn draw_radii(
     match p.arrange {
         Arrange::GradedUp => radii.sort_by(|a, b| b.total_cmp(a)),
         Arrange::GradedDown => radii.sort_by(|a, b| a.total_cmp(b)),
-        Arrange::Random | Arrange::File => {}
+        Arrange::Random | Arrange::File | Arrange::Laminae => {}
     }
     Ok(radii)
 }

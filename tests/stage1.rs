@@ -202,3 +202,66 @@ fn bernoulli_bed_with_many_stale_pockets_places_every_disk() {
     assert_eq!(p.xy.len(), 100_000);
     assert_eq!(p.fallbacks, 0);
 }
+
+#[test]
+fn laminae_alternate_coarse_and_fine_layers_of_the_given_thickness() {
+    let mut s = settings(3000, DistKind::Uniform, Order::Lowest, 30.0, 2);
+    s.sizes.rmin = Some(200e-6);
+    s.sizes.rmax = Some(400e-6);
+    s.packing.width = Some(20e-3);
+    s.packing.arrange = granpack::front::Arrange::Laminae;
+    let mut fine = s.sizes.clone();
+    fine.rmin = Some(40e-6);
+    fine.rmax = Some(100e-6);
+    s.packing.laminae = Some(granpack::front::Laminae {
+        thickness: 2e-3,
+        other: fine,
+        other_thickness: 1e-3,
+    });
+    let p = stage1_packing(&s).unwrap();
+    p.check_invariants(30.0).unwrap();
+    // Mean radius in the middle of the first coarse layer and the first fine layer.
+    let mean_r = |y0: f64, y1: f64| {
+        let v: Vec<f64> =
+            p.xy.iter()
+                .zip(&p.r)
+                .filter(|(xy, _)| (y0..y1).contains(&xy[1]))
+                .map(|(_, r)| *r)
+                .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let (coarse, fine) = (mean_r(0.5e-3, 1.5e-3), mean_r(2.3e-3, 2.7e-3));
+    assert!(
+        coarse > 250e-6 && fine < 110e-6,
+        "coarse layer mean r {coarse}, fine layer mean r {fine}"
+    );
+}
+
+#[test]
+fn graded_beds_fine_or_coarsen_upward() {
+    for (arrange, upward_finer) in [
+        (granpack::front::Arrange::GradedUp, true),
+        (granpack::front::Arrange::GradedDown, false),
+    ] {
+        let mut s = settings(2000, DistKind::Uniform, Order::Lowest, 30.0, 3);
+        s.packing.arrange = arrange;
+        let p = stage1_packing(&s).unwrap();
+        p.check_invariants(30.0).unwrap();
+        let h = p.xy.iter().map(|q| q[1]).fold(0.0, f64::max);
+        let mean = |lo: f64, hi: f64| {
+            let v: Vec<f64> =
+                p.xy.iter()
+                    .zip(&p.r)
+                    .filter(|(q, _)| q[1] >= lo * h && q[1] < hi * h)
+                    .map(|(_, r)| *r)
+                    .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        let (bottom, top) = (mean(0.0, 0.3), mean(0.7, 1.0));
+        assert_eq!(
+            top < bottom,
+            upward_finer,
+            "{arrange:?}: bottom {bottom}, top {top}"
+        );
+    }
+}
