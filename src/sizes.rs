@@ -108,12 +108,21 @@ pub fn read_size_file(path: &Path) -> Result<SizeFile> {
         path: path.into(),
         source,
     })?;
+    parse_size_file(&bytes, path)
+}
+
+/// Parses the content of a size file (see [`read_size_file`]); `path` names
+/// the file in errors.
+///
+/// # Errors
+/// As [`read_size_file`].
+pub fn parse_size_file(bytes: &[u8], path: &Path) -> Result<SizeFile> {
     let fmt = |line: Option<usize>, reason: String| Error::Format {
         path: path.into(),
         line,
         reason,
     };
-    let text = String::from_utf8(bytes)
+    let text = std::str::from_utf8(bytes)
         .map_err(|_| fmt(None, "not a text file (invalid UTF-8)".into()))?;
     let mut rows: Vec<(usize, Vec<&str>)> = Vec::new();
     for (k, raw) in text.lines().enumerate() {
@@ -244,6 +253,25 @@ impl SizeSampler {
             }
             _ => None,
         };
+        Self::build(s, file)
+    }
+
+    /// Builds the sampler of `s` with an already-parsed size file (the
+    /// distribution is then the file's, whatever `s.dist` says).
+    ///
+    /// # Errors
+    /// As [`SizeSampler::new`].
+    pub fn from_file(s: &SizeSettings, file: SizeFile) -> Result<Self> {
+        Self::build(
+            &SizeSettings {
+                dist: DistKind::File,
+                ..s.clone()
+            },
+            Some(file),
+        )
+    }
+
+    fn build(s: &SizeSettings, file: Option<SizeFile>) -> Result<Self> {
         let (fmin, fmax) = match &file {
             Some(SizeFile::Radii(r)) => (
                 r.iter().copied().fold(f64::INFINITY, f64::min),
