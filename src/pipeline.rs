@@ -121,6 +121,44 @@ pub fn estimate_bytes(n: usize, model: Model) -> u64 {
     n as u64 * per_disk
 }
 
+/// Memory the machine has available (bytes), from `/proc/meminfo`; `None` elsewhere.
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Refuses up front a bed whose estimated peak memory exceeds what the machine
+/// has, or [`MAX_DISKS`].
+fn check_memory(option: &str, n: usize, model: Model) -> Result<()> {
+    let need = estimate_bytes(n, model);
+    let gb = |b: u64| b as f64 / 1e9;
+    if n > MAX_DISKS {
+        return Err(Error::setting(
+            option,
+            format!(
+                "{n} disks would need about {:.1} GB; at most {MAX_DISKS} are accepted",
+                gb(need)
+            ),
+        ));
+    }
+    if let Some(avail) = available_memory()
+        && need > avail
+    {
+        return Err(Error::setting(
+            option,
+            format!(
+                "{n} disks would need about {:.1} GB with model {}, but only {:.1} GB are available",
+                gb(need),
+                model.name(),
+                gb(avail)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// The radii in placement order, drawn from the size distribution (and
 /// arranged), for a run with a known number of disks.
 fn draw_radii(
@@ -206,16 +244,8 @@ pub fn stage1_packing(settings: &GenerateSettings) -> Result<crate::front::Packi
     settings.equilibrium.validate()?;
     let sampler = SizeSampler::new(&settings.sizes)?;
     let n_known = settings.packing.n.is_some() || settings.packing.height.is_none();
-    if let Some(n) = settings.packing.n
-        && n > MAX_DISKS
-    {
-        return Err(Error::setting(
-            "--n",
-            format!(
-                "{n} disks would need about {:.1} GB; at most {MAX_DISKS} are accepted",
-                estimate_bytes(n, settings.equilibrium.model) as f64 / 1e9
-            ),
-        ));
+    if let Some(n) = settings.packing.n {
+        check_memory("--n", n, settings.equilibrium.model)?;
     }
     let mut rng = StdRng::seed_from_u64(settings.seed);
     let radii = if n_known {
@@ -255,14 +285,7 @@ pub fn stage1_packing(settings: &GenerateSettings) -> Result<crate::front::Packi
             let height = settings.packing.height.unwrap_or(f64::INFINITY);
             let cap =
                 (width * height / (std::f64::consts::PI * sampler.rmin().powi(2)) * 1.5) as usize;
-            if cap > MAX_DISKS {
-                return Err(Error::setting(
-                    "--height",
-                    format!(
-                        "a bed this high could hold ~{cap} disks; at most {MAX_DISKS} are accepted"
-                    ),
-                ));
-            }
+            check_memory("--height", cap, settings.equilibrium.model)?;
             let mut draw = || sampler.sample(&mut rng).map(Some);
             crate::front::pack(
                 width,
