@@ -221,6 +221,7 @@ struct Front {
     next: Vec<u32>,
     prev: Vec<u32>,
     grid: DiskGrid,
+    rmax: f64,
     /// Scratch: entities overlapped by the current candidate.
     hits: Vec<u32>,
     valley: Vec<bool>,
@@ -242,6 +243,7 @@ impl Front {
             next: vec![NONE; 3],
             prev: vec![NONE; 3],
             grid: DiskGrid::new(width, 2.0 * rmax),
+            rmax,
             hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
             stats: PackStats::default(),
@@ -338,7 +340,7 @@ impl Front {
             self.hits.push(BOTTOM);
         }
         let hits = &mut self.hits;
-        self.grid.for_each_near(x, y, |c| {
+        self.grid.for_each_within(x, y, r + self.rmax, |c| {
             let e = c.k + FIRST_DISK;
             let lim = (c.r + r) * (1.0 - TOL);
             let (dx, dy) = (c.x - x, c.y - y);

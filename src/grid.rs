@@ -172,6 +172,29 @@ impl DiskGrid {
         }
     }
 
+    /// Calls `f` for every disk in the cells that overlap the square of half
+    /// side `reach` around `(x, y)`: a superset of the disks whose centres are
+    /// within `reach`, and at most the 3 x 3 cells of [`DiskGrid::for_each_near`]
+    /// when `reach` is at most one cell side.
+    #[inline]
+    pub fn for_each_within(&self, x: f64, y: f64, reach: f64, mut f: impl FnMut(&Cell)) {
+        let rows = self.cells.len() / self.cols;
+        if rows == 0 {
+            return;
+        }
+        let (c0, r0) = self.cell_of(x - reach, y - reach);
+        let (c1, r1) = self.cell_of(x + reach, y + reach);
+        let r1 = r1.min(rows - 1);
+        if r0 > r1 {
+            return;
+        }
+        for row in r0..=r1 {
+            for cell in &self.cells[row * self.cols + c0..=row * self.cols + c1] {
+                cell.iter().for_each(&mut f);
+            }
+        }
+    }
+
     /// Calls `f(i, j)` once for every pair `i < j` closer than one cell side
     /// apart (a superset of the touching pairs), cell by cell.
     pub fn for_each_pair(&self, mut f: impl FnMut(&Cell, &Cell)) {

@@ -182,7 +182,7 @@ pub fn touching(bed: &Bed, rel_tol: f64) -> (Vec<Contact>, Vec<WallContact>) {
             });
         }
     });
-    contacts.sort_unstable_by_key(|c| (c.i, c.j));
+    contacts.sort_unstable_by_key(|c| ((c.i as u64) << 32) | c.j as u64);
     for (k, d) in bed.disks.iter().enumerate() {
         for wall in Wall::ALL {
             let overlap = bed.container.wall_overlap(wall, d.x, d.y, d.r);
