@@ -33,6 +33,8 @@ pub enum Command {
     Ensemble(Box<EnsembleArgs>),
     /// Combine shard tables of `ensemble --shard` into one table and summary.
     EnsembleMerge(MergeArgs),
+    /// One stage-1 packing, many starts: the distinct equilibria.
+    Multistart(MultistartArgs),
 }
 
 /// Lengths take unit suffixes: `40um`, `0.4mm`, `0.01` (metres).
@@ -174,6 +176,40 @@ pub struct EnsembleArgs {
     pub quiet: bool,
 }
 
+/// `multistart` options.
+#[derive(Debug, Args)]
+pub struct MultistartArgs {
+    /// A stage-1 bed (`generate --model none`).
+    pub bed: PathBuf,
+    /// Number of starts (the first is the unperturbed packing).
+    #[arg(long, default_value_t = 20)]
+    pub starts: usize,
+    /// Random displacement of each disk at the start, in radii.
+    #[arg(long, default_value_t = 0.05)]
+    pub amplitude: f64,
+    /// Seed of the perturbations.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Model [default: bonded].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelArg>,
+    /// Solver [default: the model's].
+    #[arg(long, value_enum)]
+    pub solver: Option<SolverArg>,
+    /// Residual tolerance.
+    #[arg(long, default_value_t = 1e-9)]
+    pub tol: f64,
+    /// Two results are one equilibrium when no disk differs by more than this many mean radii.
+    #[arg(long, default_value_t = 1e-6)]
+    pub cluster_tol: f64,
+    /// Report (JSON).
+    #[arg(long, value_name = "FILE", default_value = "multistart.json")]
+    pub out: PathBuf,
+    /// Write each distinct equilibrium as FILE-<k>.json and FILE-<k>.svg with this prefix.
+    #[arg(long, value_name = "PREFIX")]
+    pub beds: Option<PathBuf>,
+}
+
 /// `ensemble-merge` options.
 #[derive(Debug, Args)]
 pub struct MergeArgs {
@@ -310,6 +346,30 @@ pub struct RenderArgs {
     pub forces: bool,
 }
 
+impl ModelArg {
+    /// The library's model.
+    pub fn model(self) -> Model {
+        match self {
+            ModelArg::None => Model::None,
+            ModelArg::Frictional => Model::Frictional,
+            ModelArg::Contact => Model::Contact,
+            ModelArg::Bonded => Model::Bonded,
+        }
+    }
+}
+
+impl SolverArg {
+    /// The library's solver.
+    pub fn kind(self) -> SolverKind {
+        match self {
+            SolverArg::Qp => SolverKind::Qp,
+            SolverArg::Admm => SolverKind::Admm,
+            SolverArg::Newton => SolverKind::Newton,
+            SolverArg::Lbfgs => SolverKind::Lbfgs,
+        }
+    }
+}
+
 impl BedArgs {
     /// Applies the options given over `base` (defaults, or a bed's recorded settings).
     ///
@@ -356,15 +416,7 @@ impl BedArgs {
                 ArrangeArg::Laminae => Arrange::Laminae,
             })
         );
-        set!(
-            s.equilibrium.model,
-            self.model.map(|m| match m {
-                ModelArg::None => Model::None,
-                ModelArg::Frictional => Model::Frictional,
-                ModelArg::Contact => Model::Contact,
-                ModelArg::Bonded => Model::Bonded,
-            })
-        );
+        set!(s.equilibrium.model, self.model.map(ModelArg::model));
         if self.rigid {
             s.equilibrium.model = Model::Rigid;
         }
@@ -372,12 +424,7 @@ impl BedArgs {
             s.equilibrium.bonded_walls = true;
         }
         if let Some(solver) = self.solver {
-            s.equilibrium.solver = Some(match solver {
-                SolverArg::Qp => SolverKind::Qp,
-                SolverArg::Admm => SolverKind::Admm,
-                SolverArg::Newton => SolverKind::Newton,
-                SolverArg::Lbfgs => SolverKind::Lbfgs,
-            });
+            s.equilibrium.solver = Some(solver.kind());
         }
         set!(s.material.k_n, self.k_n);
         s.material.k_t = self.k_t.or(s.material.k_t);

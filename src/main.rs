@@ -10,7 +10,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use cli::{Cli, Command, EnsembleArgs, GenerateArgs, MergeArgs, RenderArgs, VerifyArgs};
+use cli::{
+    Cli, Command, EnsembleArgs, GenerateArgs, MergeArgs, MultistartArgs, RenderArgs, VerifyArgs,
+};
 use granpack::equilibrium::Status;
 use granpack::pipeline::GenerateSettings;
 
@@ -48,6 +50,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Render(args) => render(&args),
         Command::Ensemble(args) => ensemble(&args),
         Command::EnsembleMerge(args) => ensemble_merge(&args),
+        Command::Multistart(args) => multistart(&args),
     }
 }
 
@@ -230,5 +233,61 @@ fn finish_ensemble(
         print!("{}", granpack::ensemble::summary_text(records));
         println!("wrote {}, {}", display(csv), display(hist));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
+    let bed = granpack::io::read_bed(&args.bed)?;
+    let model = args
+        .model
+        .map_or(granpack::Model::Bonded, cli::ModelArg::model);
+    let settings = granpack::multistart::MultistartSettings {
+        starts: args.starts,
+        amplitude: args.amplitude,
+        seed: args.seed,
+        cluster_tol: args.cluster_tol,
+        equilibrium: granpack::equilibrium::EquilibriumSettings {
+            model,
+            solver: args.solver.map(cli::SolverArg::kind),
+            tol: args.tol,
+            ..Default::default()
+        },
+    };
+    let report = granpack::multistart::run(&bed, &settings)?;
+    granpack::io::write_atomic(&args.out, |w| {
+        serde_json::to_writer_pretty(&mut *w, &report)?;
+        w.write_all(b"\n")
+    })?;
+    println!(
+        "{} starts ({} failed): {} distinct equilibria of the {} model",
+        report.starts,
+        report.failed,
+        report.equilibria.len(),
+        model.name()
+    );
+    println!(
+        "  k  starts  energy (J)        packing fraction  max residual  minimum  max |u|/r  status"
+    );
+    for (k, e) in report.equilibria.iter().enumerate() {
+        println!(
+            "{k:>3}  {:>6}  {:<16.9e}  {:<16}  {:<12.3e}  {:<7}  {:<9.3e}  {}",
+            e.starts,
+            e.energy,
+            e.packing_fraction
+                .map_or("n/a".into(), |p| format!("{p:.6}")),
+            e.max_residual,
+            e.minimum.map_or("?", |m| if m { "yes" } else { "no" }),
+            e.max_displacement_over_r,
+            e.status
+        );
+    }
+    if let Some(prefix) = &args.beds {
+        for (k, b) in report.beds.iter().enumerate() {
+            let stem = format!("{}-{k}", prefix.display());
+            granpack::io::write_bed(b, Path::new(&format!("{stem}.json")))?;
+            granpack::io::write_bed(b, Path::new(&format!("{stem}.svg")))?;
+        }
+    }
+    println!("wrote {}", display(&args.out));
     Ok(ExitCode::SUCCESS)
 }
