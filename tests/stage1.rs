@@ -265,3 +265,50 @@ fn graded_beds_fine_or_coarsen_upward() {
         );
     }
 }
+
+#[test]
+fn extreme_but_valid_beds_are_packed_with_the_invariants_holding() {
+    let mono = |n: usize, width: Option<f64>, order: Order| {
+        let mut s = settings(n, DistKind::Bernoulli, order, 30.0, 9);
+        s.sizes.p = 1.0;
+        s.packing.width = width;
+        s
+    };
+    let mut cases = vec![
+        (
+            "monodisperse crystal, lowest",
+            mono(2000, None, Order::Lowest),
+        ),
+        (
+            "monodisperse crystal, sweep",
+            mono(2000, None, Order::Sweep),
+        ),
+        // Exactly one diameter wide, and a hair wider: a single column.
+        ("width = dmax", mono(50, Some(2.0 * 400e-6), Order::Lowest)),
+        (
+            "width = dmax (1 + 1e-12)",
+            mono(50, Some(2.0 * 400e-6 * (1.0 + 1e-12)), Order::Sweep),
+        ),
+    ];
+    for (dist, p) in [(DistKind::Bernoulli, 0.5), (DistKind::Uniform, 0.5)] {
+        let mut s = settings(1500, dist, Order::Lowest, 30.0, 10);
+        s.sizes.p = p;
+        s.sizes.rmin = Some(1e-6);
+        s.sizes.rmax = Some(1e-3);
+        cases.push(("radius ratio 1000:1", s));
+    }
+    for (name, s) in cases {
+        let p = stage1_packing(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(p.xy.len(), s.packing.n.unwrap(), "{name}");
+        p.check_invariants(30.0)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let bed = stage1(&s).unwrap();
+        let text = serde_json::to_string(&bed).unwrap();
+        assert!(
+            !text.contains("NaN") && !text.contains("inf"),
+            "{name}: non-finite value in the bed file"
+        );
+        let report = granpack::verify::verify(&bed, &Default::default());
+        assert!(report.violations.is_empty(), "{name}: {}", report.summary());
+    }
+}
