@@ -37,7 +37,8 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("granpack: {}", format!("{e:#}").replace('\n', " "));
+            // Library errors carry their cause in their message: print the outer one.
+            eprintln!("granpack: {}", e.to_string().replace('\n', " "));
             ExitCode::from(2)
         }
     }

@@ -336,3 +336,131 @@ fn four_shards_merged_equal_one_ensemble_byte_for_byte_whatever_the_threads() {
         Some(2)
     );
 }
+
+#[test]
+fn bad_bed_files_and_unwritable_outputs_exit_2_with_one_line() {
+    let dir = tempdir("badbeds");
+    assert_eq!(
+        granpack(
+            &dir,
+            &[
+                "generate",
+                "--model",
+                "none",
+                "--n",
+                "50",
+                "--out",
+                "good.json",
+                "-q"
+            ]
+        )
+        .status
+        .code(),
+        Some(0)
+    );
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("good.json")).unwrap()).unwrap();
+    let variants: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>, &str)> = vec![
+        (
+            "schema.json",
+            Box::new(|v| v["schema"] = "granpack-bed/9".into()),
+            "schema",
+        ),
+        (
+            "missing.json",
+            Box::new(|v| {
+                v.as_object_mut()
+                    .unwrap()
+                    .remove("disks")
+                    .map(|_| ())
+                    .unwrap()
+            }),
+            "disks",
+        ),
+        (
+            "noradius.json",
+            Box::new(|v| {
+                v["disks"][3]
+                    .as_object_mut()
+                    .unwrap()
+                    .remove("r")
+                    .map(|_| ())
+                    .unwrap()
+            }),
+            "`r`",
+        ),
+        (
+            "forward.json",
+            Box::new(|v| v["disks"][3]["supports"][0] = 40.into()),
+            "disk 3 has support 40",
+        ),
+        (
+            "wall.json",
+            Box::new(|v| v["disks"][0]["supports"][0] = "ceiling".into()),
+            "not a valid",
+        ),
+        (
+            "negative.json",
+            Box::new(|v| v["disks"][5]["r"] = (-1.0).into()),
+            "disk 5",
+        ),
+        (
+            "contact.json",
+            Box::new(|v| v["contacts"][0]["j"] = 9999.into()),
+            "contact 0",
+        ),
+    ];
+    for (name, change, needle) in &variants {
+        let mut v = good.clone();
+        change(&mut v);
+        std::fs::write(dir.join(name), serde_json::to_string(&v).unwrap()).unwrap();
+    }
+    // Non-finite numbers are not JSON; an overflowing literal must not read as inf.
+    let text = std::fs::read_to_string(dir.join("good.json")).unwrap();
+    let x0 = format!("{:?}", good["disks"][0]["x"].as_f64().unwrap());
+    std::fs::write(dir.join("inf.json"), text.replacen(&x0, "1e999", 1)).unwrap();
+    std::fs::write(dir.join("nan.json"), text.replacen(&x0, "NaN", 1)).unwrap();
+    let mut cases: Vec<(String, String)> = variants
+        .iter()
+        .map(|(n, _, needle)| (n.to_string(), needle.to_string()))
+        .collect();
+    cases.push(("inf.json".into(), "inf.json".into()));
+    cases.push(("nan.json".into(), "inf.json".replace("inf", "nan")));
+    for (name, needle) in &cases {
+        for cmd in ["verify", "render"] {
+            let out = granpack(&dir, &[cmd, name]);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{cmd} {name}: {err}");
+            assert_eq!(err.trim_end().lines().count(), 1, "{cmd} {name}: {err}");
+            assert!(
+                err.contains(needle.as_str()),
+                "{cmd} {name}: {err} does not name {needle}"
+            );
+            assert!(!err.contains("panicked"));
+        }
+        assert!(
+            !dir.join(name.replace(".json", ".svg")).exists(),
+            "render wrote a picture of a bad bed"
+        );
+    }
+    // Outputs: a full disk, and a directory where nothing can be created.
+    for (out, needle) in [
+        ("/dev/full", "No space left"),
+        ("/proc/granpack-test.json", "/proc/granpack-test.json"),
+    ] {
+        let o = granpack(
+            &dir,
+            &[
+                "generate", "--model", "none", "--n", "50", "--out", out, "-q",
+            ],
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{out}: {err}");
+        assert!(
+            err.contains(needle) && err.trim_end().lines().count() == 1,
+            "{out}: {err}"
+        );
+    }
+    let meta = std::fs::metadata("/dev/full").unwrap();
+    assert!(!meta.is_file(), "/dev/full must stay a device");
+}

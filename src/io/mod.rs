@@ -31,6 +31,12 @@ impl Format {
     /// # Errors
     /// Unknown or missing extension.
     pub fn from_path(path: &Path) -> Result<Format> {
+        // A device or pipe without an extension (/dev/stdout) gets the bed file.
+        if path.extension().is_none()
+            && std::fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
+        {
+            return Ok(Format::Json);
+        }
         match path
             .extension()
             .and_then(|e| e.to_str())
@@ -66,6 +72,20 @@ pub fn write_atomic(
         path: path.to_path_buf(),
         source,
     };
+    // A device or pipe (/dev/stdout, /dev/full, a FIFO) is written in place:
+    // renaming a temporary file over it would replace the device node.
+    if let Ok(meta) = std::fs::metadata(path)
+        && !meta.is_file()
+        && !meta.is_dir()
+    {
+        let result = (|| {
+            let mut w =
+                std::io::BufWriter::new(std::fs::OpenOptions::new().write(true).open(path)?);
+            fill(&mut w)?;
+            w.flush()
+        })();
+        return result.map_err(io_err);
+    }
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
