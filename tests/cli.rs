@@ -360,7 +360,8 @@ fn bad_bed_files_and_unwritable_outputs_exit_2_with_one_line() {
     );
     let good: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("good.json")).unwrap()).unwrap();
-    let variants: Vec<(&str, Box<dyn Fn(&mut serde_json::Value)>, &str)> = vec![
+    type Change = Box<dyn Fn(&mut serde_json::Value)>;
+    let variants: Vec<(&str, Change, &str)> = vec![
         (
             "schema.json",
             Box::new(|v| v["schema"] = "granpack-bed/9".into()),
@@ -410,7 +411,7 @@ fn bad_bed_files_and_unwritable_outputs_exit_2_with_one_line() {
             "contact 0",
         ),
     ];
-    for (name, change, needle) in &variants {
+    for (name, change, _) in &variants {
         let mut v = good.clone();
         change(&mut v);
         std::fs::write(dir.join(name), serde_json::to_string(&v).unwrap()).unwrap();
