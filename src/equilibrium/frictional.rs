@@ -1,17 +1,654 @@
-//! Placeholder until the frictional model lands.
+//! The `frictional` model: static equilibrium of the stage-1 contact network
+//! (walls included) with Coulomb friction, as the convex least-energy program
+//!
+//! ```text
+//! min  sum_c f_n^2 / 2 k_n + f_t^2 / 2 k_t + g_c f_n
+//! s.t. B f = load (force x, y and torque of every disk)
+//!      f_n >= 0,  |f_t| <= mu f_n
+//! ```
+//!
+//! whose balance multipliers are the displacements `u` and `R theta`. `g_c`
+//! is the gap of a potential contact (a near pair or wall, found with the
+//! cell grid, that the displacement could close).
+//!
+//! # Scaling
+//! Forces are scaled by the mean weight `W`, lengths by `L = W / k_n` and the
+//! torque rows divided by each disk's radius, so the objective is O(1) and
+//! the reduced stiffness is well conditioned (raw SI: condition ~8e9, and an
+//! objective of ~1e-14 that sinks below solver tolerances).
+//!
+//! # Routes
+//! * [`SolverKind::Qp`]: Clarabel solves each linearised QP (the reference).
+//! * [`SolverKind::Admm`]: ADMM on `f = z`, `z` in the cones, with the
+//!   all-sticking stiffness factored once by faer, finds the active set.
+//!
+//! Both then *polish*: with the classes (stick / slide with sign / open) fixed
+//! the problem is equality constrained and reduces to one sparse SPD solve
+//! with the stiffness `K = B D H^-1 D^T B^T` (symbolic analysis once per
+//! network); the trial forces are projected on the cones, classes that
+//! disagree are repaired and the solve repeated until force and
+//! complementarity are exact. Interior-point forces are accurate to ~1e-10
+//! only, and the bed must balance to 1e-9 of the lightest disk's weight.
+//!
+//! # Re-linearisation
+//! Displacements reach ~1e-3 r through soft modes while overlaps are ~1e-5 r,
+//! so normals and lever arms from stage-1 geometry leave residuals of order
+//! 1e-2 m g. Each outer step linearises about the current positions: the
+//! linear terms are the current overlaps (`a_n = -overlap`) and the current
+//! tangential spring stretch (`a_t = -f_t / k_t`, the friction history), and
+//! the step's increment is added to the displacement. It stops when the
+//! residual from the final positions and listed forces (the contract of
+//! [`crate::balance::residuals`]) is within the tolerance.
+//!
+//! # Displacements
+//! The forces are unique; the displacements are not once contacts open or
+//! slide (a disk left free to roll). Each step takes the least-norm
+//! increment (in scaled `u`, `R theta`) among those that fit its forces;
+//! both routes take the same, so their positions agree too.
+//!
+//! # Infeasibility
+//! If no admissible forces balance the load the packing cannot stand at this
+//! `mu`: [`Status::Infeasible`], with the mechanism's disks in the
+//! diagnostics. The certificate (Clarabel's, or the direction along which
+//! ADMM's multipliers diverge) is checked directly (`B^T w` in the dual
+//! cones, `load . w < 0`) and cross-checked with a Farkas LP on the same
+//! constraints.
 
-use super::{Equilibrium, EquilibriumSettings, SolverKind};
-use crate::bed::Bed;
+mod admm;
+mod factor;
+mod network;
+mod problem;
+mod qp;
+
+#[cfg(test)]
+mod tests;
+
+use std::collections::HashSet;
+use std::time::Instant;
+
+use serde_json::json;
+
+use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
+use crate::bed::{Bed, Contact, Model, WallContact};
+use crate::container::Wall;
 use crate::error::{Error, Result};
 
-/// Solves the frictional model.
-pub fn solve(
-    _bed: &Bed,
-    _settings: &EquilibriumSettings,
-    _solver: SolverKind,
-) -> Result<Equilibrium> {
-    Err(Error::setting(
-        "--model",
-        "the frictional model is not built yet",
-    ))
+use admm::{AdmmState, AdmmStop};
+use factor::{Class, Stiffness};
+use network::{Link, Other};
+use problem::{Polished, Problem};
+
+/// Near pairs with a stage-1 gap below this fraction of the smaller radius
+/// enter as potential contacts from the start; pairs that overlap later are
+/// added when found.
+const NEAR_GAP: f64 = 1e-3;
+/// Cap on re-linearisations.
+const MAX_OUTER: usize = 30;
+/// Default cap on inner (ADMM) iterations over the whole solve.
+const DEFAULT_INNER: usize = 20_000;
+/// Largest bed for which an ADMM infeasibility certificate is also
+/// cross-checked with the Farkas LP (Clarabel's time grows ~N^2.3).
+const LP_CHECK_MAX_DISKS: usize = 20_000;
+
+/// Solves the frictional model with `solver` ([`SolverKind::Admm`] or [`SolverKind::Qp`]).
+///
+/// # Errors
+/// A solver that does not fit the model, or a bed that fails validation.
+/// Non-convergence and infeasibility are a [`Status`], not an error.
+pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> Result<Equilibrium> {
+    if !matches!(solver, SolverKind::Admm | SolverKind::Qp) {
+        return Err(Error::setting(
+            "--solver",
+            format!("{} does not fit model frictional (use admm or qp)", solver.name()),
+        ));
+    }
+    bed.validate()?;
+    Ok(Solve::new(bed, settings, solver).run())
+}
+
+/// State of one solve.
+struct Solve<'a> {
+    bed: &'a Bed,
+    solver: SolverKind,
+    tol: f64,
+    inner_cap: usize,
+    links: Vec<Link>,
+    /// Displacement from the stage-1 positions (m).
+    u: Vec<[f64; 2]>,
+    /// Rotation (rad).
+    theta: Vec<f64>,
+    /// Physical forces `(f_n, f_t)` per link (N).
+    force: Vec<[f64; 2]>,
+    /// Classes of the last polish (warm start of the next).
+    classes: Option<Vec<Class>>,
+    admm: Option<AdmmState>,
+    stiff: Option<Stiffness>,
+    /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
+    weight: f64,
+    length: f64,
+    iterations: usize,
+    log: Vec<serde_json::Value>,
+}
+
+/// One linearised step's outcome.
+enum Step {
+    Solved(Polished),
+    Infeasible(serde_json::Value),
+    Failed(Status, String),
+}
+
+impl<'a> Solve<'a> {
+    fn new(bed: &'a Bed, settings: &EquilibriumSettings, solver: SolverKind) -> Self {
+        let n = bed.disks.len();
+        let g = effective_g(bed);
+        let weight = if n == 0 {
+            1.0
+        } else {
+            bed.disks.iter().map(|d| d.m * g).sum::<f64>() / n as f64
+        };
+        let links = network::links(bed, NEAR_GAP);
+        let nl = links.len();
+        Solve {
+            bed,
+            solver,
+            tol: settings.tol,
+            inner_cap: settings.max_iter.unwrap_or(DEFAULT_INNER),
+            links,
+            u: vec![[0.0; 2]; n],
+            theta: vec![0.0; n],
+            force: vec![[0.0; 2]; nl],
+            classes: None,
+            admm: None,
+            stiff: None,
+            weight,
+            length: weight / bed.material.k_n,
+            iterations: 0,
+            log: Vec::new(),
+        }
+    }
+
+    /// The scaled problem linearised at the current displacement.
+    fn linearise(&self) -> Problem {
+        let bed = self.bed;
+        let mat = &bed.material;
+        let geom = network::geometry(bed, &self.links, &self.u);
+        let op = network::Operator::new(bed.disks.len(), &self.links, &geom);
+        let mut a = Vec::with_capacity(2 * self.links.len());
+        for (c, ov) in geom.overlap.iter().enumerate() {
+            a.push(-ov / self.length);
+            a.push(-(self.force[c][1] / mat.k_t) / self.length);
+        }
+        let g = effective_g(bed);
+        let mut b = Vec::with_capacity(3 * bed.disks.len());
+        let mut scale = Vec::with_capacity(bed.disks.len());
+        for d in &bed.disks {
+            b.extend([0.0, d.m * mat.g / self.weight, 0.0]);
+            scale.push(d.m * g / self.weight);
+        }
+        Problem {
+            op,
+            a,
+            b,
+            scale,
+            mu: mat.mu,
+            kappa: mat.k_t / mat.k_n,
+        }
+    }
+
+    fn run(mut self) -> Equilibrium {
+        let start = Instant::now();
+        let n = self.bed.disks.len();
+        let mut status = Status::MaxIterations;
+        let mut residual = f64::INFINITY;
+        let mut history = Vec::new();
+        let mut extra = json!({});
+        let mut outer = 0;
+        while outer < MAX_OUTER && n > 0 {
+            outer += 1;
+            let p = self.linearise();
+            let step = match self.solver {
+                SolverKind::Qp => self.step_qp(&p),
+                _ => self.step_admm(&p),
+            };
+            let pol = match step {
+                Step::Solved(pol) => pol,
+                Step::Infeasible(cert) => {
+                    status = Status::Infeasible;
+                    extra = cert;
+                    break;
+                }
+                Step::Failed(s, why) => {
+                    status = s;
+                    extra = json!({ "failure": why });
+                    break;
+                }
+            };
+            // Apply the increment.
+            for (k, d) in self.bed.disks.iter().enumerate() {
+                self.u[k][0] += pol.delta[3 * k] * self.length;
+                self.u[k][1] += pol.delta[3 * k + 1] * self.length;
+                self.theta[k] += pol.delta[3 * k + 2] * self.length / d.r;
+            }
+            for (c, fc) in self.force.iter_mut().enumerate() {
+                *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
+            }
+            if let Some(entry) = self.log.last_mut() {
+                let dmax = pol.delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                entry["max_increment_over_l"] = json!(dmax);
+                let count = |f: &dyn Fn(&Class) -> bool| pol.classes.iter().filter(|c| f(c)).count();
+                entry["stick"] = json!(count(&|c| *c == Class::Stick));
+                entry["slide"] = json!(count(&|c| matches!(c, Class::Slide(_))));
+                entry["open"] = json!(count(&|c| *c == Class::Open));
+            }
+            self.classes = Some(pol.classes);
+            let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
+            residual = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
+            history.push(residual);
+            let added = self.add_closed_pairs();
+            if added > 0 {
+                continue;
+            }
+            if residual <= self.tol {
+                status = Status::Converged;
+                break;
+            }
+            if self.iterations >= self.inner_cap {
+                break;
+            }
+        }
+        if n == 0 {
+            status = Status::Converged;
+            residual = 0.0;
+        }
+        let mut diag = json!({
+            "outer_iterations": outer,
+            "inner_iterations": self.iterations,
+            "residual_history": history,
+            "residual": if residual.is_finite() { json!(residual) } else { json!(null) },
+            "steps": self.log,
+            "n_links": self.links.len(),
+            "n_potential": self.links.iter().filter(|l| l.potential).count(),
+            "displacements": "least-norm increment (scaled u, R theta) per re-linearisation",
+            "time_s": start.elapsed().as_secs_f64(),
+        });
+        if let (Some(obj), Some(more)) = (diag.as_object_mut(), extra.as_object()) {
+            for (k, v) in more {
+                obj.insert(k.clone(), v.clone());
+            }
+        }
+        if status == Status::Infeasible {
+            // No forces stand: report the stage-1 configuration, unloaded.
+            self.u.iter_mut().for_each(|v| *v = [0.0; 2]);
+            self.theta.iter_mut().for_each(|v| *v = 0.0);
+            self.force.iter_mut().for_each(|v| *v = [0.0; 2]);
+        }
+        let energy = self.energy();
+        self.assemble(status, energy, diag)
+    }
+
+    /// Elastic energy stored in the contacts (J).
+    fn energy(&self) -> f64 {
+        let m = &self.bed.material;
+        self.force
+            .iter()
+            .map(|f| f[0] * f[0] / (2.0 * m.k_n) + f[1] * f[1] / (2.0 * m.k_t))
+            .sum()
+    }
+
+    /// Pairs and walls outside the network that overlap at the current
+    /// positions become potential contacts; returns how many.
+    fn add_closed_pairs(&mut self) -> usize {
+        let pair_set: HashSet<(usize, usize)> = self
+            .links
+            .iter()
+            .filter_map(|l| match l.other {
+                Other::Disk(j) => Some((l.i, j)),
+                Other::Wall(_) => None,
+            })
+            .collect();
+        let wall_set: HashSet<(usize, Wall)> = self
+            .links
+            .iter()
+            .filter_map(|l| match l.other {
+                Other::Wall(w) => Some((l.i, w)),
+                Other::Disk(_) => None,
+            })
+            .collect();
+        let new = network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set);
+        let added = new.len();
+        if added > 0 {
+            self.links.extend(new);
+            self.force.resize(self.links.len(), [0.0; 2]);
+            if let Some(cl) = self.classes.as_mut() {
+                cl.resize(self.links.len(), Class::Stick);
+            }
+            self.admm = None;
+            self.stiff = None;
+        }
+        added
+    }
+
+    fn stiffness(&mut self, p: &Problem) -> std::result::Result<&mut Stiffness, String> {
+        if self.stiff.is_none() {
+            self.stiff = Some(Stiffness::new(&p.op)?);
+        }
+        Ok(self.stiff.as_mut().expect("just built"))
+    }
+
+    /// Re-linearisation steps keep the previous classes (repairing real
+    /// violations only) in both routes, so both follow the same path.
+    fn step_warm(&mut self, p: &Problem) -> Option<std::result::Result<Polished, String>> {
+        let classes = self.classes.clone()?;
+        let t0 = Instant::now();
+        let tol = self.tol;
+        let pol = match self
+            .stiffness(p)
+            .and_then(|s| problem::polish(p, s, classes, 8, 1e-3 * tol, false))
+        {
+            Ok(pol) => pol,
+            Err(e) => return Some(Err(e)),
+        };
+        self.iterations += pol.rounds;
+        self.log.push(json!({
+            "warm_polish_rounds": pol.rounds,
+            "warm_converged": pol.converged,
+            "s": t0.elapsed().as_secs_f64(),
+            "linear_residual": pol.residual,
+        }));
+        pol.converged.then_some(Ok(pol))
+    }
+
+    /// Clarabel, then the polish from its classes.
+    fn step_qp(&mut self, p: &Problem) -> Step {
+        match self.step_warm(p) {
+            Some(Ok(pol)) => return Step::Solved(pol),
+            Some(Err(e)) => return Step::Failed(Status::NumericalFailure, e),
+            None => {}
+        }
+        let t0 = Instant::now();
+        let out = match qp::solve(p) {
+            Ok(o) => o,
+            Err(e) => return Step::Failed(Status::NumericalFailure, e),
+        };
+        let t_qp = t0.elapsed().as_secs_f64();
+        match out {
+            qp::QpOutcome::Solved {
+                delta,
+                iterations,
+                status,
+                ..
+            } => {
+                self.iterations += iterations as usize;
+                let mut g = vec![0.0; 2 * p.n_contacts()];
+                p.op.apply_t(&delta, &mut g);
+                let mut classes = vec![Class::Stick; p.n_contacts()];
+                p.classify(&g, &mut classes);
+                let t1 = Instant::now();
+                let tol = self.tol;
+                let pol = match self
+                    .stiffness(p)
+                    .and_then(|s| problem::polish(p, s, classes, 30, 1e-3 * tol, true))
+                {
+                    Ok(pol) => pol,
+                    Err(e) => return Step::Failed(Status::NumericalFailure, e),
+                };
+                self.iterations += pol.rounds;
+                self.log.push(json!({
+                    "clarabel_iterations": iterations,
+                    "clarabel_status": format!("{status:?}"),
+                    "clarabel_s": t_qp,
+                    "polish_rounds": pol.rounds,
+                    "polish_s": t1.elapsed().as_secs_f64(),
+                    "linear_residual": pol.residual,
+                }));
+                if !pol.converged {
+                    return Step::Failed(
+                        Status::NumericalFailure,
+                        "the polish found no consistent active set from Clarabel's".into(),
+                    );
+                }
+                Step::Solved(pol)
+            }
+            qp::QpOutcome::Infeasible { w, iterations } => {
+                self.iterations += iterations as usize;
+                Step::Infeasible(self.certificate(p, &w, "clarabel", true))
+            }
+            qp::QpOutcome::Failed { status, iterations } => {
+                self.iterations += iterations as usize;
+                Step::Failed(
+                    Status::NumericalFailure,
+                    format!("Clarabel ended with {status:?}"),
+                )
+            }
+        }
+    }
+
+    /// Warm-started polish from the previous classes; ADMM (warm-started)
+    /// when there are none or they no longer fit.
+    fn step_admm(&mut self, p: &Problem) -> Step {
+        let t0 = Instant::now();
+        let tol = self.tol;
+        let nc = p.n_contacts();
+        let mut admm_iters = 0usize;
+        let mut rounds = 0usize;
+        match self.step_warm(p) {
+            Some(Ok(pol)) => return Step::Solved(pol),
+            Some(Err(e)) => return Step::Failed(Status::NumericalFailure, e),
+            None => {}
+        }
+        let mut state = self.admm.take().unwrap_or_else(|| AdmmState::cold(nc));
+        if state.z.len() != 2 * nc {
+            state = AdmmState::cold(nc);
+        }
+        let (mut stable_for, mut eps) = (10usize, 1e-4);
+        loop {
+            let budget = self.inner_cap.saturating_sub(self.iterations);
+            if budget == 0 {
+                self.admm = Some(state);
+                return Step::Failed(
+                    Status::MaxIterations,
+                    "ADMM iteration cap reached".into(),
+                );
+            }
+            let stiff = match self.stiffness(p) {
+                Ok(s) => s,
+                Err(e) => return Step::Failed(Status::NumericalFailure, e),
+            };
+            // The small shift keeps a bed with a free rolling mode (a lone
+            // disk on one contact) factorable; ADMM only needs the active set.
+            if let Err(e) = stiff.factor(&p.op, &vec![Class::Stick; nc], p.mu, p.kappa, 1e-12) {
+                return Step::Failed(Status::NumericalFailure, e);
+            }
+            let mut it = 0usize;
+            let stop = admm::run(p, stiff, &mut state, budget, stable_for, eps, &mut it);
+            admm_iters += it;
+            self.iterations += it;
+            let classes = match stop {
+                AdmmStop::Stable(c) => c,
+                AdmmStop::Budget(c) => c,
+                AdmmStop::Diverging(w) => {
+                    let cert = self.certificate(p, &w, "admm", false);
+                    if cert["certificate_valid"] == json!(true) {
+                        self.admm = Some(state);
+                        return Step::Infeasible(cert);
+                    }
+                    continue;
+                }
+            };
+            let stiff = self.stiff.as_mut().expect("built above");
+            let pol = match problem::polish(p, stiff, classes, 12, 1e-3 * tol, true) {
+                Ok(pol) => pol,
+                Err(e) => return Step::Failed(Status::NumericalFailure, e),
+            };
+            rounds += pol.rounds;
+            self.iterations += pol.rounds;
+            if pol.converged {
+                // Warm start of the next ADMM call: the exact forces, the
+                // dual kept (it carries the cone multipliers).
+                state.z.copy_from_slice(&pol.f);
+                self.admm = Some(state);
+                self.log.push(json!({
+                    "admm_iterations": admm_iters,
+                    "polish_rounds": rounds,
+                    "s": t0.elapsed().as_secs_f64(),
+                    "linear_residual": pol.residual,
+                }));
+                return Step::Solved(pol);
+            }
+            stable_for *= 2;
+            eps *= 0.1;
+        }
+    }
+
+    /// Checks a candidate Farkas direction `w` (either sign), names the
+    /// disks it moves, and cross-checks with the Farkas LP.
+    fn certificate(&self, p: &Problem, w: &[f64], source: &str, always_lp: bool) -> serde_json::Value {
+        let nc = p.n_contacts();
+        let mut best: Option<(Vec<f64>, f64)> = None;
+        for sign in [1.0, -1.0] {
+            let ws: Vec<f64> = w.iter().map(|v| sign * v).collect();
+            let wmax = ws.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if wmax == 0.0 || !wmax.is_finite() {
+                continue;
+            }
+            let ws: Vec<f64> = ws.iter().map(|v| v / wmax).collect();
+            let mut a = vec![0.0; 2 * nc];
+            p.op.apply_t(&ws, &mut a);
+            let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+            // Dual-cone violation, relative to the largest contact motion.
+            let viol = (0..nc)
+                .map(|c| (p.mu * a[2 * c + 1].abs() - a[2 * c]).max(-a[2 * c]).max(0.0))
+                .fold(0.0f64, f64::max)
+                / amax;
+            let work: f64 = p.b.iter().zip(&ws).map(|(b, w)| b * w).sum();
+            let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
+            if work < -1e-9 * bnorm && viol < 1e-6 {
+                best = Some((ws, work));
+                break;
+            }
+        }
+        let mut out = json!({ "certificate_source": source });
+        let valid = best.is_some();
+        out["certificate_valid"] = json!(valid);
+        let mut mechanism = best.as_ref().map(|(ws, _)| ws.clone());
+        if always_lp || (valid && p.op.n_disks <= LP_CHECK_MAX_DISKS) {
+            match qp::farkas_lp(p) {
+                Ok((obj, x, st)) => {
+                    let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
+                    let confirmed = obj < -1e-7 * bnorm;
+                    out["lp_objective"] = json!(obj);
+                    out["lp_status"] = json!(format!("{st:?}"));
+                    out["lp_confirmed"] = json!(confirmed);
+                    if mechanism.is_none() && confirmed {
+                        mechanism = Some(x);
+                        out["certificate_valid"] = json!(true);
+                    }
+                }
+                Err(e) => {
+                    out["lp_error"] = json!(e);
+                }
+            }
+        }
+        if let Some(ws) = mechanism {
+            let wmax = ws.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+            let disks: Vec<usize> = (0..p.op.n_disks)
+                .filter(|&k| (0..3).any(|q| ws[3 * k + q].abs() > 1e-3 * wmax))
+                .collect();
+            out["infeasible_disks"] = json!(disks);
+        }
+        out
+    }
+
+    /// The equilibrium at the current state, contacts measured from the
+    /// final (absolute) positions as a reader of the bed file will.
+    fn assemble(&self, status: Status, energy: f64, diagnostics: serde_json::Value) -> Equilibrium {
+        let bed = self.bed;
+        let positions: Vec<[f64; 2]> = bed
+            .disks
+            .iter()
+            .zip(&self.u)
+            .map(|(d, u)| [d.x + u[0], d.y + u[1]])
+            .collect();
+        let width = bed.container.width;
+        let mut contacts = Vec::new();
+        let mut wall_contacts = Vec::new();
+        let (mut loaded, mut at_limit, mut open, mut listed) = (0usize, 0usize, 0usize, 0usize);
+        for (l, f) in self.links.iter().zip(&self.force) {
+            let (fn_, ft) = (f[0].max(0.0), f[1]);
+            if l.potential && fn_ <= 0.0 {
+                continue;
+            }
+            listed += 1;
+            if fn_ > 0.0 {
+                loaded += 1;
+                if ft.abs() >= bed.material.mu * fn_ * (1.0 - 1e-9) {
+                    at_limit += 1;
+                }
+            } else {
+                open += 1;
+            }
+            let a = &bed.disks[l.i];
+            let pa = positions[l.i];
+            match l.other {
+                Other::Disk(j) => {
+                    let pb = positions[j];
+                    let d = (pb[0] - pa[0]).hypot(pb[1] - pa[1]);
+                    contacts.push(Contact {
+                        i: l.i,
+                        j,
+                        overlap: a.r + bed.disks[j].r - d,
+                        force: fn_,
+                        tangential: ft,
+                    });
+                }
+                Other::Wall(w) => {
+                    let overlap = match w {
+                        Wall::Left => a.r - pa[0],
+                        Wall::Right => a.r - (width - pa[0]),
+                        Wall::Bottom => a.r - pa[1],
+                    };
+                    wall_contacts.push(WallContact {
+                        i: l.i,
+                        wall: w,
+                        overlap,
+                        force: fn_,
+                        tangential: ft,
+                    });
+                }
+            }
+        }
+        let mut diagnostics = diagnostics;
+        if let Some(obj) = diagnostics.as_object_mut() {
+            let share = |k: usize, of: usize| if of > 0 { k as f64 / of as f64 } else { 0.0 };
+            obj.insert("friction_limit_share".into(), json!(share(at_limit, loaded)));
+            obj.insert("open_share".into(), json!(share(open, listed)));
+            let rel = bed
+                .disks
+                .iter()
+                .zip(&self.u)
+                .map(|(d, u)| u[0].hypot(u[1]) / d.r)
+                .fold(0.0, f64::max);
+            obj.insert("max_displacement_over_r".into(), json!(rel));
+        }
+        Equilibrium {
+            positions,
+            theta: Some(self.theta.clone()),
+            contacts,
+            wall_contacts,
+            status,
+            solver: self.solver,
+            iterations: self.iterations,
+            energy,
+            diagnostics,
+        }
+    }
+}
+
+/// Gravity for scaling: `g`, or 1 m/s^2 when there is none (as `balance` does).
+fn effective_g(bed: &Bed) -> f64 {
+    if bed.material.g > 0.0 {
+        bed.material.g
+    } else {
+        1.0
+    }
 }

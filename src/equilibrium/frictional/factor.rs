@@ -1,0 +1,189 @@
+//! The reduced balance system `K = B D H^-1 D^T B^T` (a stiffness matrix,
+//! 3 x 3 blocks per disk) on a fixed pattern: symbolic analysis once per
+//! contact network, numeric factorisations reused by ADMM and every
+//! active-set round of the polish.
+
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
+use faer::{Conj, MatMut, Par, Side};
+
+use super::network::Operator;
+
+/// How a contact takes part in the reduced system.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Class {
+    /// Normal and tangential springs both active (inside the cone).
+    Stick,
+    /// On the cone boundary: `f_t = s mu f_n` with `s = +-1`.
+    Slide(f64),
+    /// No force.
+    Open,
+}
+
+/// Assembly pattern, symbolic factorisation and reusable numeric storage.
+pub(crate) struct Stiffness {
+    n: usize,
+    pattern: SymbolicSparseColMat<usize>,
+    argsort: Argsort<usize>,
+    symbolic: SymbolicCholesky<usize>,
+    l_values: Vec<f64>,
+    factor_mem: MemBuffer,
+    solve_mem: MemBuffer,
+    vals: Vec<f64>,
+    /// Diagonal shift of the last factorisation (removed by refinement).
+    pub shift: f64,
+    par: Par,
+    /// Numeric factorisations done.
+    pub factorisations: usize,
+}
+
+impl Stiffness {
+    /// Analyses the pattern of `op` (every contact, whatever its class, plus
+    /// the diagonal, so classes can change without a new analysis).
+    pub fn new(op: &Operator) -> Result<Self, String> {
+        let n = 3 * op.n_disks;
+        let mut pairs = Vec::new();
+        for k in 0..n {
+            pairs.push(Pair::new(k, k));
+        }
+        for c in 0..op.n_contacts() {
+            let (m, dof, _, _) = op.local(c);
+            for a in 0..m {
+                for b in 0..m {
+                    if dof[a] >= dof[b] {
+                        pairs.push(Pair::new(dof[a], dof[b]));
+                    }
+                }
+            }
+        }
+        let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
+            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
+        let symbolic = factorize_symbolic_cholesky(
+            pattern.as_ref(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            CholeskySymbolicParams::default(),
+        )
+        .map_err(|e| format!("symbolic factorisation: {e:?}"))?;
+        // Two cores shared with others: rayon's default pool, no oversubscription.
+        let par = Par::rayon(0);
+        let factor_mem = MemBuffer::new(
+            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+        );
+        let solve_mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, par));
+        Ok(Stiffness {
+            n,
+            l_values: vec![0.0; symbolic.len_val()],
+            pattern,
+            argsort,
+            symbolic,
+            factor_mem,
+            solve_mem,
+            vals: Vec::with_capacity(pairs.len()),
+            shift: 0.0,
+            par,
+            factorisations: 0,
+        })
+    }
+
+    /// Non-zeros of the factor.
+    pub fn factor_nnz(&self) -> usize {
+        self.l_values.len()
+    }
+
+    /// Assembles `K(classes) + shift I` in the pattern's order and factors it.
+    /// `kappa = k_t / k_n`. The shift (relative `rel_shift` of the largest
+    /// diagonal) keeps the factorisation defined where the classes leave
+    /// zero-energy modes (a disk that can roll); refinement removes its effect.
+    pub fn factor(
+        &mut self,
+        op: &Operator,
+        classes: &[Class],
+        mu: f64,
+        kappa: f64,
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        let n = self.n;
+        self.vals.clear();
+        self.vals.resize(n, 0.0);
+        let mut diag = vec![0.0; n];
+        for (c, class) in classes.iter().enumerate() {
+            let (m, dof, bn, bt) = op.local(c);
+            let mut local = [[0.0; 6]; 6];
+            match *class {
+                Class::Stick => {
+                    for a in 0..m {
+                        for b in 0..m {
+                            local[a][b] = bn[a] * bn[b] + kappa * bt[a] * bt[b];
+                        }
+                    }
+                }
+                Class::Slide(s) => {
+                    let h = 1.0 + mu * mu / kappa;
+                    let mut d = [0.0; 6];
+                    for a in 0..m {
+                        d[a] = bn[a] + s * mu * bt[a];
+                    }
+                    for a in 0..m {
+                        for b in 0..m {
+                            local[a][b] = d[a] * d[b] / h;
+                        }
+                    }
+                }
+                Class::Open => {}
+            }
+            for a in 0..m {
+                for b in 0..m {
+                    if dof[a] >= dof[b] {
+                        self.vals.push(local[a][b]);
+                        if a == b {
+                            diag[dof[a]] += local[a][b];
+                        }
+                    }
+                }
+            }
+        }
+        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
+        self.shift = rel_shift * dmax;
+        for k in 0..n {
+            // A disk whose every contact is open still gets a pivot.
+            self.vals[k] = if diag[k] > 0.0 {
+                self.shift
+            } else {
+                dmax.max(1.0)
+            };
+        }
+        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
+            .map_err(|e| format!("stiffness values: {e:?}"))?;
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                a.as_ref(),
+                Side::Lower,
+                LltRegularization::default(),
+                self.par,
+                MemStack::new(&mut self.factor_mem),
+                Default::default(),
+            )
+            .map_err(|e| format!("numeric factorisation: {e:?}"))?;
+        self.factorisations += 1;
+        Ok(())
+    }
+
+    /// Solves `(K + shift I) x = rhs` in place with the last factorisation.
+    pub fn solve_in_place(&mut self, x: &mut [f64]) {
+        let llt = LltRef::new(&self.symbolic, &self.l_values);
+        let n = self.n;
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(x, n, 1),
+            self.par,
+            MemStack::new(&mut self.solve_mem),
+        );
+    }
+}

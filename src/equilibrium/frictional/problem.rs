@@ -1,0 +1,265 @@
+//! One linearised frictional problem in scaled units, the cone projection,
+//! and the exact active-set polish shared by both routes.
+//!
+//! Problem: `min sum_c 1/2 f_n^2 + 1/2 f_t^2 / kappa + a_c . f_c` subject to
+//! `B f = b` and `|f_t| <= mu f_n` (with `f_n >= 0`), `kappa = k_t / k_n`.
+//! Its stationarity `C^-1 f + a + B^T delta + nu = 0` (`C = diag(1, kappa)`,
+//! `nu` in the normal cone) makes `delta` the scaled displacement increment
+//! and `f = -C (a + B^T delta)` the force of a sticking contact.
+
+use super::factor::{Class, Stiffness};
+use super::network::Operator;
+
+/// A scaled, linearised problem.
+pub(crate) struct Problem {
+    /// Balance operator at the linearisation point.
+    pub op: Operator,
+    /// Linear terms per contact: `a_n = -overlap / L`, `a_t = -(f_t / k_t) / L`.
+    pub a: Vec<f64>,
+    /// Load per disk row: `(0, m g / W, 0)`.
+    pub b: Vec<f64>,
+    /// Residual scale per disk: `m g / W` (`g` replaced by 1 when it is 0).
+    pub scale: Vec<f64>,
+    /// Friction coefficient.
+    pub mu: f64,
+    /// `k_t / k_n`.
+    pub kappa: f64,
+}
+
+/// Projection of `(f_n, f_t)` onto the cone `|f_t| <= mu f_n` in the metric
+/// `C^-1` (the energy norm), with the face it lands on.
+#[inline]
+pub(crate) fn project(fn_: f64, ft: f64, mu: f64, kappa: f64) -> (f64, f64, Class) {
+    if mu == 0.0 {
+        // The cone is the ray f_t = 0: no interior, and both slide signs coincide.
+        return if fn_ > 0.0 {
+            (fn_, 0.0, Class::Slide(1.0))
+        } else {
+            (0.0, 0.0, Class::Open)
+        };
+    }
+    let sk = kappa.sqrt();
+    // In y = C^-1/2 f the metric is Euclidean and the cone has slope mu / sqrt(kappa).
+    let (a, b) = (fn_, ft / sk);
+    let m = mu / sk;
+    if b.abs() <= m * a {
+        return (fn_, ft, Class::Stick);
+    }
+    if m * b.abs() <= -a {
+        return (0.0, 0.0, Class::Open);
+    }
+    let s = if b >= 0.0 { 1.0 } else { -1.0 };
+    let phi = (a + m * b.abs()) / (1.0 + m * m);
+    (phi, s * mu * phi, Class::Slide(s))
+}
+
+impl Problem {
+    /// Number of contacts.
+    pub fn n_contacts(&self) -> usize {
+        self.op.n_contacts()
+    }
+
+    /// Forces of the given classes at increment `delta`, from `g = B^T delta`.
+    pub fn forces(&self, classes: &[Class], g: &[f64], f: &mut [f64]) {
+        let (mu, kappa) = (self.mu, self.kappa);
+        let h = 1.0 + mu * mu / kappa;
+        for (c, class) in classes.iter().enumerate() {
+            let gn = self.a[2 * c] + g[2 * c];
+            let gt = self.a[2 * c + 1] + g[2 * c + 1];
+            let (fn_, ft) = match *class {
+                Class::Stick => (-gn, -kappa * gt),
+                Class::Slide(s) => {
+                    let phi = -(gn + s * mu * gt) / h;
+                    (phi, s * mu * phi)
+                }
+                Class::Open => (0.0, 0.0),
+            };
+            f[2 * c] = fn_;
+            f[2 * c + 1] = ft;
+        }
+    }
+
+    /// `r = b - B f` and the largest per-disk residual `|r_i| / scale_i`
+    /// (force norm and torque, as `balance` measures them).
+    pub fn balance_residual(&self, f: &[f64], r: &mut [f64]) -> f64 {
+        self.op.apply(f, r);
+        let mut worst = 0.0f64;
+        for (k, s) in self.scale.iter().enumerate() {
+            for q in 0..3 {
+                r[3 * k + q] = self.b[3 * k + q] - r[3 * k + q];
+            }
+            let force = r[3 * k].hypot(r[3 * k + 1]);
+            worst = worst.max(force.max(r[3 * k + 2].abs()) / s);
+        }
+        worst
+    }
+
+    /// Elastic energy in scaled units, `sum 1/2 f_n^2 + 1/2 f_t^2 / kappa`.
+    pub fn energy(&self, f: &[f64]) -> f64 {
+        f.chunks_exact(2)
+            .map(|c| 0.5 * c[0] * c[0] + 0.5 * c[1] * c[1] / self.kappa)
+            .sum()
+    }
+
+    /// Classes from the projection of the trial (sticking) forces at `g = B^T delta`.
+    pub fn classify(&self, g: &[f64], classes: &mut [Class]) {
+        for (c, class) in classes.iter_mut().enumerate() {
+            let tn = -(self.a[2 * c] + g[2 * c]);
+            let tt = -self.kappa * (self.a[2 * c + 1] + g[2 * c + 1]);
+            *class = project(tn, tt, self.mu, self.kappa).2;
+        }
+    }
+}
+
+/// Result of the polish.
+pub(crate) struct Polished {
+    /// Scaled forces.
+    pub f: Vec<f64>,
+    /// Scaled displacement increment `(u_x, u_y, R theta) / L` per disk.
+    pub delta: Vec<f64>,
+    /// Final classes.
+    pub classes: Vec<Class>,
+    /// Active-set rounds (one factorisation each).
+    pub rounds: usize,
+    /// Whether the classes are consistent with the cones (an exact KKT point).
+    pub converged: bool,
+    /// Largest per-disk balance residual of the linearised problem.
+    pub residual: f64,
+    /// Refinement solves in all rounds.
+    pub solves: usize,
+}
+
+/// Relative size of the diagonal shift that keeps zero-energy modes factorable.
+const REL_SHIFT: f64 = 1e-12;
+
+/// Solves the equality-constrained problem of fixed classes exactly
+/// (refined), checks the cones and complementarity through the projection
+/// of the trial forces, repairs the classes where they disagree, and repeats.
+///
+/// Starting each round's refinement from `delta = 0` keeps the increment in
+/// the range of the reduced stiffness: where contacts open or slide and a
+/// disk can roll, the increment chosen is the least-norm one (scaled
+/// `u, R theta`); the forces are unique either way.
+pub(crate) fn polish(
+    p: &Problem,
+    stiff: &mut Stiffness,
+    mut classes: Vec<Class>,
+    max_rounds: usize,
+    target: f64,
+    strict: bool,
+) -> Result<Polished, String> {
+    let (nc, nd) = (p.n_contacts(), 3 * p.op.n_disks);
+    let mut f = vec![0.0; 2 * nc];
+    let mut g = vec![0.0; 2 * nc];
+    let mut r = vec![0.0; nd];
+    let mut delta = vec![0.0; nd];
+    let mut rounds = 0;
+    let mut solves = 0;
+    let mut residual;
+    let mut prev_sets: Vec<Vec<Class>> = Vec::new();
+    loop {
+        rounds += 1;
+        stiff.factor(&p.op, &classes, p.mu, p.kappa, REL_SHIFT)?;
+        delta.iter_mut().for_each(|v| *v = 0.0);
+        g.iter_mut().for_each(|v| *v = 0.0);
+        p.forces(&classes, &g, &mut f);
+        residual = p.balance_residual(&f, &mut r);
+        let mut best = f64::INFINITY;
+        for _ in 0..12 {
+            if residual <= target || residual > 0.5 * best {
+                break;
+            }
+            best = best.min(residual);
+            // K d = -(b - B f): the change of B f(delta) is -K d.
+            r.iter_mut().for_each(|v| *v = -*v);
+            stiff.solve_in_place(&mut r);
+            solves += 1;
+            for (d, s) in delta.iter_mut().zip(&r) {
+                *d += s;
+            }
+            p.op.apply_t(&delta, &mut g);
+            p.forces(&classes, &g, &mut f);
+            residual = p.balance_residual(&f, &mut r);
+        }
+        // Complementarity: each contact's force must be the cone projection
+        // of its trial force. Contacts that differ only by round-off keep
+        // their class, so degenerate contacts (trial force on the cone's
+        // edge) do not flip back and forth.
+        let mut changed = false;
+        let mut next = classes.clone();
+        let sk = p.kappa.sqrt();
+        for c in 0..nc {
+            let tn = -(p.a[2 * c] + g[2 * c]);
+            let tt = -p.kappa * (p.a[2 * c + 1] + g[2 * c + 1]);
+            let (pn, pt, class) = project(tn, tt, p.mu, p.kappa);
+            if class == classes[c] {
+                continue;
+            }
+            // In a re-linearisation step a sliding contact whose trial force
+            // has come back inside the cone is left sliding: the step's fixed
+            // point has no further slip, so the trial force converges onto
+            // the cone's edge and a stick/slide switch there would only flip
+            // back and forth. Real violations (force outside the cone, a
+            // negative normal force, an open contact closing) are repaired.
+            if !strict && class == Class::Stick && matches!(classes[c], Class::Slide(_)) {
+                continue;
+            }
+            let (fn_, ft) = (f[2 * c], f[2 * c + 1]);
+            let diff = (fn_ - pn).hypot((ft - pt) / sk);
+            let size = fn_.hypot(ft / sk).max(pn.hypot(pt / sk));
+            let floor = contact_scale(p, c);
+            if diff > 1e-11 * size.max(floor) {
+                next[c] = class;
+                changed = true;
+            }
+        }
+        // The class set must also be able to carry the load (a set that
+        // leaves a disk unsupported has no balanced solution).
+        let balanced = residual <= target.max(1e-11);
+        if !changed {
+            return Ok(Polished {
+                f,
+                delta,
+                classes,
+                rounds,
+                converged: balanced,
+                residual,
+                solves,
+            });
+        }
+        if rounds >= max_rounds || prev_sets.contains(&next) {
+            // A cycle between sets that differ only at contacts whose trial
+            // force sits (nearly) on the cone's edge: the re-linearisation
+            // drives sliding contacts there (its fixed point has no further
+            // slip), so either set gives admissible, balanced forces. Accept
+            // the current one if it is admissible.
+            let admissible = (0..nc).all(|c| {
+                let (fn_, ft) = (f[2 * c], f[2 * c + 1]);
+                let floor = 1e-12 * contact_scale(p, c);
+                fn_ >= -floor && ft.abs() <= p.mu * fn_ * (1.0 + 1e-12) + floor
+            });
+            return Ok(Polished {
+                f,
+                delta,
+                classes,
+                rounds,
+                converged: admissible && balanced,
+                residual,
+                solves,
+            });
+        }
+        prev_sets.push(std::mem::replace(&mut classes, next));
+    }
+}
+
+/// The weight scale of the lighter disk of contact `c`.
+fn contact_scale(p: &Problem, c: usize) -> f64 {
+    let i = p.op.i[c];
+    let j = p.op.j[c];
+    let si = p.scale[i];
+    if j == super::network::WALL {
+        si
+    } else {
+        si.min(p.scale[j])
+    }
+}

@@ -1,0 +1,173 @@
+//! Checks of the balance operator against `balance.rs` and against finite
+//! differences of the geometry, over random small configurations.
+
+use proptest::prelude::*;
+
+use super::network::{self, Link, Operator, Other};
+use super::problem::project;
+use crate::balance;
+use crate::bed::{Bed, Contact, Disk, Material, Model, Provenance, Support, WallContact, SCHEMA};
+use crate::container::{Container, Wall};
+
+fn bed_at(points: &[(f64, f64, f64)], width: f64) -> Bed {
+    Bed {
+        schema: SCHEMA.into(),
+        provenance: Provenance::default(),
+        container: Container { width },
+        material: Material::default(),
+        model: Model::None,
+        disks: points
+            .iter()
+            .map(|&(x, y, r)| Disk {
+                x,
+                y,
+                r,
+                m: 1.0,
+                supports: [Support::Wall(Wall::Bottom), Support::Wall(Wall::Bottom)],
+                theta: None,
+            })
+            .collect(),
+        contacts: vec![],
+        wall_contacts: vec![],
+        metrics: Default::default(),
+    }
+}
+
+/// Every pair and every wall of every disk, whether touching or not.
+fn all_links(n: usize) -> Vec<Link> {
+    let mut out = Vec::new();
+    for i in 0..n {
+        for j in i + 1..n {
+            out.push(Link {
+                i,
+                other: Other::Disk(j),
+                potential: false,
+            });
+        }
+        for w in Wall::ALL {
+            out.push(Link {
+                i,
+                other: Other::Wall(w),
+                potential: false,
+            });
+        }
+    }
+    out
+}
+
+fn config() -> impl Strategy<Value = (Vec<(f64, f64, f64)>, Vec<f64>, Vec<f64>)> {
+    (2usize..5).prop_flat_map(|n| {
+        let nl = n * (n - 1) / 2 + 3 * n;
+        (
+            prop::collection::vec((0.5f64..9.5, 0.5f64..9.5, 0.2f64..1.0), n),
+            prop::collection::vec(-1.0f64..1.0, 2 * nl),
+            prop::collection::vec(-1.0f64..1.0, 3 * n),
+        )
+    })
+}
+
+/// Rotates `v` by `a` radians.
+fn rot(v: [f64; 2], a: f64) -> [f64; 2] {
+    let (s, c) = a.sin_cos();
+    [c * v[0] - s * v[1], s * v[0] + c * v[1]]
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    #[test]
+    fn balance_operator_equals_the_net_loads_that_balance_rs_sums((pts, f, _) in config()) {
+        let bed = bed_at(&pts, 10.0);
+        let links = all_links(pts.len());
+        let u = vec![[0.0; 2]; pts.len()];
+        let geom = network::geometry(&bed, &links, &u);
+        let op = Operator::new(pts.len(), &links, &geom);
+        let mut bf = vec![0.0; 3 * pts.len()];
+        op.apply(&f, &mut bf);
+        let mut listed = bed.clone();
+        for (c, l) in links.iter().enumerate() {
+            match l.other {
+                Other::Disk(j) => listed.contacts.push(Contact {
+                    i: l.i, j, overlap: 0.0, force: f[2 * c], tangential: f[2 * c + 1],
+                }),
+                Other::Wall(w) => listed.wall_contacts.push(WallContact {
+                    i: l.i, wall: w, overlap: 0.0, force: f[2 * c], tangential: f[2 * c + 1],
+                }),
+            }
+        }
+        let loads = balance::net_loads(&listed);
+        for (k, d) in bed.disks.iter().enumerate() {
+            let g = d.m * bed.material.g;
+            prop_assert!((bf[3 * k] - loads.force[k][0]).abs() < 1e-12);
+            prop_assert!((bf[3 * k + 1] - (loads.force[k][1] + g)).abs() < 1e-12);
+            prop_assert!((bf[3 * k + 2] - loads.torque[k] / d.r).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn transposed_operator_is_the_derivative_of_overlaps_and_tangential_slips(
+        (pts, _, dir) in config()
+    ) {
+        let bed = bed_at(&pts, 10.0);
+        let n = pts.len();
+        let links = all_links(n);
+        let zero = vec![[0.0; 2]; n];
+        let geom = network::geometry(&bed, &links, &zero);
+        let op = Operator::new(n, &links, &geom);
+        // delta holds (u_x, u_y, R theta) per disk, in metres.
+        let mut bt = vec![0.0; 2 * links.len()];
+        op.apply_t(&dir, &mut bt);
+        let h = 1e-6;
+        let shifted = |s: f64| -> (Vec<f64>, Vec<[f64; 2]>) {
+            let u: Vec<[f64; 2]> = (0..n).map(|k| [s * dir[3 * k], s * dir[3 * k + 1]]).collect();
+            let g = network::geometry(&bed, &links, &u);
+            // Material points of each contact on either body, rigidly moved.
+            let pts_c = links.iter().enumerate().map(|(c, l)| {
+                let nrm = geom.normal[c];
+                let (di, ri) = (&bed.disks[l.i], bed.disks[l.i].r);
+                let ai = s * dir[3 * l.i + 2] / ri;
+                let arm_i = rot([ri * nrm[0], ri * nrm[1]], ai);
+                let pi = [di.x + u[l.i][0] + arm_i[0], di.y + u[l.i][1] + arm_i[1]];
+                let pj = match l.other {
+                    Other::Disk(j) => {
+                        let dj = &bed.disks[j];
+                        let aj = s * dir[3 * j + 2] / dj.r;
+                        let arm_j = rot([-dj.r * nrm[0], -dj.r * nrm[1]], aj);
+                        [dj.x + u[j][0] + arm_j[0], dj.y + u[j][1] + arm_j[1]]
+                    }
+                    Other::Wall(_) => [di.x + ri * nrm[0], di.y + ri * nrm[1]],
+                };
+                [pi[0] - pj[0], pi[1] - pj[1]]
+            }).collect();
+            (g.overlap, pts_c)
+        };
+        let (ovp, rp) = shifted(h);
+        let (ovm, rm) = shifted(-h);
+        for c in 0..links.len() {
+            let dov = (ovp[c] - ovm[c]) / (2.0 * h);
+            prop_assert!((dov + bt[2 * c]).abs() < 1e-6, "overlap c={c}: {dov} vs {}", -bt[2 * c]);
+            let t = [-geom.normal[c][1], geom.normal[c][0]];
+            let slip = ((rp[c][0] - rm[c][0]) * t[0] + (rp[c][1] - rm[c][1]) * t[1]) / (2.0 * h);
+            prop_assert!((slip - bt[2 * c + 1]).abs() < 1e-6, "slip c={c}: {slip} vs {}", bt[2 * c + 1]);
+        }
+    }
+
+    #[test]
+    fn cone_projection_is_idempotent_inside_the_cone_and_optimal_in_the_energy_metric(
+        fn_ in -2.0f64..2.0, ft in -2.0f64..2.0, mu in 0.0f64..1.5, kappa in 0.1f64..1.0
+    ) {
+        let (pn, pt, _) = project(fn_, ft, mu, kappa);
+        prop_assert!(pn >= 0.0 && pt.abs() <= mu * pn * (1.0 + 1e-12) + 1e-15);
+        let (qn, qt, _) = project(pn, pt, mu, kappa);
+        prop_assert!((qn - pn).abs() < 1e-12 && (qt - pt).abs() < 1e-12);
+        // No cone point is closer in the metric diag(1, 1/kappa).
+        let d = |a: f64, b: f64| (a - fn_).powi(2) + (b - ft).powi(2) / kappa;
+        let best = d(pn, pt);
+        for k in 0..50 {
+            let s = k as f64 / 49.0 * 2.0 - 1.0;
+            for r in [0.0, 0.3, 1.0, 2.5] {
+                prop_assert!(d(r, s * mu * r) >= best - 1e-12);
+            }
+        }
+    }
+}

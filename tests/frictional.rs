@@ -1,0 +1,241 @@
+//! The frictional model against closed forms, and its two solvers against
+//! each other.
+
+use granpack::balance;
+use granpack::bed::{Bed, Disk, Material, Model, Provenance, SCHEMA};
+use granpack::equilibrium::{Equilibrium, EquilibriumSettings, SolverKind, Status, frictional};
+use granpack::{Container, Support, Wall};
+
+const R: f64 = 1e-3;
+
+/// A stage-1 bed built by hand: `(x, y, r, supports)`, masses from the
+/// material's density (sphere model).
+fn bed(width: f64, material: Material, disks: &[(f64, f64, f64, [Support; 2])]) -> Bed {
+    Bed {
+        schema: SCHEMA.into(),
+        provenance: Provenance::default(),
+        container: Container { width },
+        material,
+        model: Model::None,
+        disks: disks
+            .iter()
+            .map(|&(x, y, r, supports)| Disk {
+                x,
+                y,
+                r,
+                m: material.mass.mass(r, material.density),
+                supports,
+                theta: None,
+            })
+            .collect(),
+        contacts: vec![],
+        wall_contacts: vec![],
+        metrics: Default::default(),
+    }
+}
+
+fn material(mu: f64) -> Material {
+    Material {
+        mu,
+        ..Material::default()
+    }
+}
+
+fn solve(b: &Bed, solver: SolverKind) -> Equilibrium {
+    frictional::solve(b, &EquilibriumSettings::default(), solver).expect("valid input")
+}
+
+fn residual(b: &Bed, eq: &Equilibrium) -> f64 {
+    balance::residuals(&eq.applied_to(b, Model::Frictional)).max()
+}
+
+/// Converged, balanced to the tolerance, every loaded overlap `f_n / k_n`
+/// from the final positions, and every force inside its cone.
+fn assert_sound(b: &Bed, eq: &Equilibrium) {
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    let res = residual(b, eq);
+    assert!(res <= 1e-9, "residual {res:e}");
+    let k_n = b.material.k_n;
+    let mu = b.material.mu;
+    let all = eq
+        .contacts
+        .iter()
+        .map(|c| (c.overlap, c.force, c.tangential))
+        .chain(
+            eq.wall_contacts
+                .iter()
+                .map(|c| (c.overlap, c.force, c.tangential)),
+        );
+    for (ov, f, t) in all {
+        assert!(f >= 0.0);
+        assert!(t.abs() <= mu * f * (1.0 + 1e-12) + 1e-300, "cone: {t} vs {}", mu * f);
+        if f > 0.0 {
+            assert!((ov * k_n - f).abs() <= 1e-6 * f, "overlap {ov} force {f}");
+        } else {
+            assert!(ov <= 1e-6 * R * 1e-5, "open contact overlaps by {ov}");
+        }
+    }
+}
+
+/// `(sin a, cos a)` of the angle between the line of centres `i -> j` and the vertical.
+fn half_angle_frame(eq: &Equilibrium, i: usize, j: usize) -> (f64, f64) {
+    let (p, q) = (eq.positions[i], eq.positions[j]);
+    let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+    let d = dx.hypot(dy);
+    (dx.abs() / d, dy / d)
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-300)
+}
+
+fn wall(eq: &Equilibrium, i: usize, w: Wall) -> (f64, f64) {
+    eq.wall_contacts
+        .iter()
+        .find(|c| c.i == i && c.wall == w)
+        .map(|c| (c.force, c.tangential))
+        .unwrap_or((0.0, 0.0))
+}
+
+fn pair(eq: &Equilibrium, i: usize, j: usize) -> (f64, f64) {
+    eq.contacts
+        .iter()
+        .find(|c| c.i == i && c.j == j)
+        .map(|c| (c.force, c.tangential))
+        .expect("listed contact")
+}
+
+#[test]
+fn one_disk_on_the_floor_overlaps_by_its_weight_over_k_n_without_friction() {
+    let b = bed(
+        10.0 * R,
+        material(0.5),
+        &[(5.0 * R, R, R, [Support::Wall(Wall::Bottom); 2])],
+    );
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        let eq = solve(&b, solver);
+        assert_sound(&b, &eq);
+        let mg = b.disks[0].m * b.material.g;
+        let c = &eq.wall_contacts[0];
+        assert!(close(c.force, mg, 1e-12), "{} vs {mg}", c.force);
+        assert!(close(c.overlap, mg / b.material.k_n, 1e-9));
+        assert!(c.tangential.abs() <= 1e-12 * mg);
+        assert!((eq.positions[0][0] - 5.0 * R).abs() < 1e-15);
+    }
+}
+
+/// Two floor disks of radius `R` against the walls of a box `4R` wide, a
+/// disk of radius `r` in their pocket.
+fn pocket(mu: f64, r: f64) -> Bed {
+    let h = ((R + r).powi(2) - R * R).sqrt();
+    bed(
+        4.0 * R,
+        material(mu),
+        &[
+            (R, R, R, [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)]),
+            (3.0 * R, R, R, [Support::Disk(0), Support::Wall(Wall::Right)]),
+            (2.0 * R, R + h, r, [Support::Disk(0), Support::Disk(1)]),
+        ],
+    )
+}
+
+#[test]
+fn frictionless_disk_in_a_symmetric_pocket_takes_half_its_weight_over_cos_a_per_contact() {
+    let b = pocket(0.0, 0.7 * R);
+    let (m_top, m_floor) = (b.disks[2].m, b.disks[0].m);
+    let g = b.material.g;
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        let eq = solve(&b, solver);
+        assert_sound(&b, &eq);
+        // The angle from the final (deformed) positions: balance holds there.
+        let (sin_a, cos_a) = half_angle_frame(&eq, 0, 2);
+        let f = m_top * g / (2.0 * cos_a);
+        for (i, j) in [(0, 2), (1, 2)] {
+            let (fn_, ft) = pair(&eq, i, j);
+            assert!(close(fn_, f, 1e-9), "{fn_} vs {f}");
+            assert_eq!(ft, 0.0);
+        }
+        // The floor disks are wedged apart: their contact opens, the walls
+        // take the horizontal push and the floor the weight above.
+        assert_eq!(pair(&eq, 0, 1).0, 0.0);
+        for (i, w) in [(0, Wall::Left), (1, Wall::Right)] {
+            assert!(close(wall(&eq, i, w).0, f * sin_a, 1e-9));
+            assert!(close(wall(&eq, i, Wall::Bottom).0, m_floor * g + f * cos_a, 1e-9));
+        }
+    }
+}
+
+#[test]
+fn pocket_with_little_friction_slides_at_the_cone_on_the_top_contacts() {
+    let b = pocket(0.1, 0.7 * R);
+    let qp = solve(&b, SolverKind::Qp);
+    let admm = solve(&b, SolverKind::Admm);
+    assert_sound(&b, &qp);
+    assert_sound(&b, &admm);
+    let mut binding = 0;
+    for (i, j) in [(0, 2), (1, 2)] {
+        let (fq, tq) = pair(&qp, i, j);
+        let (fa, ta) = pair(&admm, i, j);
+        assert!(close(fq, fa, 1e-9) && close(tq, ta, 1e-9));
+        if close(ta.abs(), 0.1 * fa, 1e-12) {
+            binding += 1;
+        }
+    }
+    assert_eq!(binding, 2, "{:?}", admm.contacts);
+}
+
+/// Equal disks: two on the floor touching, one on top (a = 30 deg).
+fn pyramid(mu: f64) -> Bed {
+    let x0 = 5.0 * R;
+    bed(
+        20.0 * R,
+        material(mu),
+        &[
+            (x0, R, R, [Support::Wall(Wall::Bottom); 2]),
+            (x0 + 2.0 * R, R, R, [Support::Disk(0), Support::Wall(Wall::Bottom)]),
+            (x0 + R, R + 3f64.sqrt() * R, R, [Support::Disk(0), Support::Disk(1)]),
+        ],
+    )
+}
+
+#[test]
+fn three_disk_pyramid_matches_the_hand_solution() {
+    // Statically determinate once the floor contact of the two bottom
+    // disks opens: the top disk's contacts carry f = m g / 2 and friction
+    // (m g / 2) tan 15 deg; the floor carries m g + m g / 2 under each.
+    let b = pyramid(0.5);
+    let m = b.disks[0].m;
+    let g = b.material.g;
+    let f = m * g / 2.0;
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        let eq = solve(&b, solver);
+        assert_sound(&b, &eq);
+        // tan(a / 2) = sin a / (1 + cos a), a from the final positions (~30 deg).
+        let (sin_a, cos_a) = half_angle_frame(&eq, 0, 2);
+        let s = f * sin_a / (1.0 + cos_a);
+        let (fl, tl) = pair(&eq, 0, 2);
+        let (fr, tr) = pair(&eq, 1, 2);
+        assert!(close(fl, f, 1e-9) && close(fr, f, 1e-9), "{fl} {fr} vs {f}");
+        assert!(close(tl, -s, 1e-9) && close(tr, s, 1e-9), "{tl} {tr} vs {s}");
+        assert_eq!(pair(&eq, 0, 1).0, 0.0);
+        for i in [0, 1] {
+            let (n, t) = wall(&eq, i, Wall::Bottom);
+            assert!(close(n, m * g + f, 1e-9));
+            assert!(close(t.abs(), s, 1e-9));
+        }
+    }
+}
+
+#[test]
+fn pyramid_below_tan_15_degrees_is_infeasible_with_a_certificate_naming_all_three_disks() {
+    // Needs mu >= tan(a / 2) = 0.268 at the top contacts.
+    let b = pyramid(0.25);
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        let eq = solve(&b, solver);
+        assert_eq!(eq.status, Status::Infeasible, "{:#}", eq.diagnostics);
+        let d = &eq.diagnostics;
+        assert_eq!(d["certificate_valid"], true, "{d:#}");
+        assert_eq!(d["lp_confirmed"], true, "{d:#}");
+        assert_eq!(d["infeasible_disks"], serde_json::json!([0, 1, 2]), "{d:#}");
+    }
+}
