@@ -68,7 +68,11 @@ fn assert_sound(b: &Bed, eq: &Equilibrium) {
         );
     for (ov, f, t) in all {
         assert!(f >= 0.0);
-        assert!(t.abs() <= mu * f * (1.0 + 1e-12) + 1e-300, "cone: {t} vs {}", mu * f);
+        assert!(
+            t.abs() <= mu * f * (1.0 + 1e-12) + 1e-300,
+            "cone: {t} vs {}",
+            mu * f
+        );
         if f > 0.0 {
             assert!((ov * k_n - f).abs() <= 1e-6 * f, "overlap {ov} force {f}");
         } else {
@@ -132,8 +136,18 @@ fn pocket(mu: f64, r: f64) -> Bed {
         4.0 * R,
         material(mu),
         &[
-            (R, R, R, [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)]),
-            (3.0 * R, R, R, [Support::Disk(0), Support::Wall(Wall::Right)]),
+            (
+                R,
+                R,
+                R,
+                [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)],
+            ),
+            (
+                3.0 * R,
+                R,
+                R,
+                [Support::Disk(0), Support::Wall(Wall::Right)],
+            ),
             (2.0 * R, R + h, r, [Support::Disk(0), Support::Disk(1)]),
         ],
     )
@@ -160,7 +174,11 @@ fn frictionless_disk_in_a_symmetric_pocket_takes_half_its_weight_over_cos_a_per_
         assert_eq!(pair(&eq, 0, 1).0, 0.0);
         for (i, w) in [(0, Wall::Left), (1, Wall::Right)] {
             assert!(close(wall(&eq, i, w).0, f * sin_a, 1e-9));
-            assert!(close(wall(&eq, i, Wall::Bottom).0, m_floor * g + f * cos_a, 1e-9));
+            assert!(close(
+                wall(&eq, i, Wall::Bottom).0,
+                m_floor * g + f * cos_a,
+                1e-9
+            ));
         }
     }
 }
@@ -192,8 +210,18 @@ fn pyramid(mu: f64) -> Bed {
         material(mu),
         &[
             (x0, R, R, [Support::Wall(Wall::Bottom); 2]),
-            (x0 + 2.0 * R, R, R, [Support::Disk(0), Support::Wall(Wall::Bottom)]),
-            (x0 + R, R + 3f64.sqrt() * R, R, [Support::Disk(0), Support::Disk(1)]),
+            (
+                x0 + 2.0 * R,
+                R,
+                R,
+                [Support::Disk(0), Support::Wall(Wall::Bottom)],
+            ),
+            (
+                x0 + R,
+                R + 3f64.sqrt() * R,
+                R,
+                [Support::Disk(0), Support::Disk(1)],
+            ),
         ],
     )
 }
@@ -216,7 +244,10 @@ fn three_disk_pyramid_matches_the_hand_solution() {
         let (fl, tl) = pair(&eq, 0, 2);
         let (fr, tr) = pair(&eq, 1, 2);
         assert!(close(fl, f, 1e-9) && close(fr, f, 1e-9), "{fl} {fr} vs {f}");
-        assert!(close(tl, -s, 1e-9) && close(tr, s, 1e-9), "{tl} {tr} vs {s}");
+        assert!(
+            close(tl, -s, 1e-9) && close(tr, s, 1e-9),
+            "{tl} {tr} vs {s}"
+        );
         assert_eq!(pair(&eq, 0, 1).0, 0.0);
         for i in [0, 1] {
             let (n, t) = wall(&eq, i, Wall::Bottom);
@@ -238,4 +269,58 @@ fn pyramid_below_tan_15_degrees_is_infeasible_with_a_certificate_naming_all_thre
         assert_eq!(d["lp_confirmed"], true, "{d:#}");
         assert_eq!(d["infeasible_disks"], serde_json::json!([0, 1, 2]), "{d:#}");
     }
+}
+
+fn stage1_bed(n: usize, seed: u64) -> Bed {
+    let s = granpack::pipeline::GenerateSettings {
+        seed,
+        packing: granpack::front::PackingSettings {
+            n: Some(n),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    granpack::pipeline::stage1(&s).expect("stage 1 packs")
+}
+
+/// Both routes converge, pass `verify`, and agree on every force and the energy.
+fn routes_agree(n: usize, seed: u64) {
+    let b = stage1_bed(n, seed);
+    let admm = solve(&b, SolverKind::Admm);
+    let qp = solve(&b, SolverKind::Qp);
+    for eq in [&admm, &qp] {
+        assert_sound(&b, eq);
+        let mut relaxed = eq.applied_to(&b, Model::Frictional);
+        relaxed.metrics = granpack::metrics::measure(&relaxed);
+        let report = granpack::verify::verify(&relaxed, &Default::default());
+        assert!(report.violations.is_empty(), "{}", report.summary());
+    }
+    assert!(
+        close(admm.energy, qp.energy, 1e-6),
+        "{} vs {}",
+        admm.energy,
+        qp.energy
+    );
+    assert_eq!(admm.contacts.len(), qp.contacts.len());
+    let fmax = admm.contacts.iter().map(|c| c.force).fold(0.0, f64::max);
+    for (a, q) in admm.contacts.iter().zip(&qp.contacts) {
+        assert_eq!((a.i, a.j), (q.i, q.j));
+        assert!((a.force - q.force).abs() <= 1e-6 * fmax);
+        assert!((a.tangential - q.tangential).abs() <= 1e-6 * fmax);
+    }
+    for (a, q) in admm.wall_contacts.iter().zip(&qp.wall_contacts) {
+        assert!((a.force - q.force).abs() <= 1e-6 * fmax);
+        assert!((a.tangential - q.tangential).abs() <= 1e-6 * fmax);
+    }
+}
+
+#[test]
+fn admm_and_clarabel_agree_on_a_100_disk_stage1_bed() {
+    routes_agree(100, 1);
+}
+
+#[test]
+#[ignore = "about 10 s on 2 cores; run with --ignored"]
+fn admm_and_clarabel_agree_on_a_1000_disk_stage1_bed() {
+    routes_agree(1000, 1);
 }

@@ -74,7 +74,7 @@ use crate::container::Wall;
 use crate::error::{Error, Result};
 
 use admm::{AdmmState, AdmmStop};
-use factor::{Class, Stiffness};
+use factor::{Class, Stiffness, Unsymmetric};
 use network::{Link, Other};
 use problem::{Polished, Problem};
 
@@ -82,8 +82,14 @@ use problem::{Polished, Problem};
 /// enter as potential contacts from the start; pairs that overlap later are
 /// added when found.
 const NEAR_GAP: f64 = 1e-3;
+/// Residual below which a re-linearisation step first tries the
+/// non-associated solve (far from convergence the classes still change and
+/// it rarely holds).
+const NONASSOCIATED_BELOW: f64 = 1e-6;
+/// Largest [`force_overlap_mismatch`] accepted as converged (verify allows 1).
+const MISMATCH_TOL: f64 = 0.05;
 /// Cap on re-linearisations.
-const MAX_OUTER: usize = 30;
+const MAX_OUTER: usize = 200;
 /// Default cap on inner (ADMM) iterations over the whole solve.
 const DEFAULT_INNER: usize = 20_000;
 /// Largest bed for which an ADMM infeasibility certificate is also
@@ -99,7 +105,10 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     if !matches!(solver, SolverKind::Admm | SolverKind::Qp) {
         return Err(Error::setting(
             "--solver",
-            format!("{} does not fit model frictional (use admm or qp)", solver.name()),
+            format!(
+                "{} does not fit model frictional (use admm or qp)",
+                solver.name()
+            ),
         ));
     }
     bed.validate()?;
@@ -123,6 +132,9 @@ struct Solve<'a> {
     classes: Option<Vec<Class>>,
     admm: Option<AdmmState>,
     stiff: Option<Stiffness>,
+    unsym: Option<Unsymmetric>,
+    /// Residual after the last step.
+    last_residual: f64,
     /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
     weight: f64,
     length: f64,
@@ -160,6 +172,8 @@ impl<'a> Solve<'a> {
             classes: None,
             admm: None,
             stiff: None,
+            unsym: None,
+            last_residual: f64::INFINITY,
             weight,
             length: weight / bed.material.k_n,
             iterations: 0,
@@ -201,6 +215,7 @@ impl<'a> Solve<'a> {
         let mut status = Status::MaxIterations;
         let mut residual = f64::INFINITY;
         let mut history = Vec::new();
+        let mut mismatch_history = Vec::new();
         let mut extra = json!({});
         let mut outer = 0;
         while outer < MAX_OUTER && n > 0 {
@@ -235,7 +250,8 @@ impl<'a> Solve<'a> {
             if let Some(entry) = self.log.last_mut() {
                 let dmax = pol.delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 entry["max_increment_over_l"] = json!(dmax);
-                let count = |f: &dyn Fn(&Class) -> bool| pol.classes.iter().filter(|c| f(c)).count();
+                let count =
+                    |f: &dyn Fn(&Class) -> bool| pol.classes.iter().filter(|c| f(c)).count();
                 entry["stick"] = json!(count(&|c| *c == Class::Stick));
                 entry["slide"] = json!(count(&|c| matches!(c, Class::Slide(_))));
                 entry["open"] = json!(count(&|c| *c == Class::Open));
@@ -244,11 +260,14 @@ impl<'a> Solve<'a> {
             let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
             residual = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
             history.push(residual);
+            self.last_residual = residual;
             let added = self.add_closed_pairs();
             if added > 0 {
                 continue;
             }
-            if residual <= self.tol {
+            let mismatch = force_overlap_mismatch(self.bed, &eq);
+            mismatch_history.push(mismatch);
+            if residual <= self.tol && mismatch <= MISMATCH_TOL {
                 status = Status::Converged;
                 break;
             }
@@ -264,6 +283,7 @@ impl<'a> Solve<'a> {
             "outer_iterations": outer,
             "inner_iterations": self.iterations,
             "residual_history": history,
+            "force_overlap_mismatch_history": mismatch_history,
             "residual": if residual.is_finite() { json!(residual) } else { json!(null) },
             "steps": self.log,
             "n_links": self.links.len(),
@@ -324,6 +344,7 @@ impl<'a> Solve<'a> {
             }
             self.admm = None;
             self.stiff = None;
+            self.unsym = None;
         }
         added
     }
@@ -335,15 +356,44 @@ impl<'a> Solve<'a> {
         Ok(self.stiff.as_mut().expect("just built"))
     }
 
-    /// Re-linearisation steps keep the previous classes (repairing real
-    /// violations only) in both routes, so both follow the same path.
+    /// A re-linearisation step from the previous classes, in both routes
+    /// (so both follow the same path): near convergence first the
+    /// non-associated solve (sliding contacts without dilatancy: the fixed
+    /// point the bed file is checked against, reached in one step when the
+    /// classes still hold), else the exact convex program by the active-set
+    /// polish warm-started from the previous classes. `None` when there are
+    /// no classes yet or neither settles (the caller then runs Clarabel or ADMM).
     fn step_warm(&mut self, p: &Problem) -> Option<std::result::Result<Polished, String>> {
         let classes = self.classes.clone()?;
         let t0 = Instant::now();
         let tol = self.tol;
+        if self.last_residual <= NONASSOCIATED_BELOW {
+            if self.unsym.is_none() {
+                match Unsymmetric::new(&p.op) {
+                    Ok(u) => self.unsym = Some(u),
+                    Err(e) => return Some(Err(e)),
+                }
+            }
+            let unsym = self.unsym.as_mut().expect("just built");
+            let pol = match problem::polish(p, unsym, classes.clone(), 3, 1e-3 * tol, false) {
+                Ok(pol) => pol,
+                Err(e) => return Some(Err(e)),
+            };
+            self.iterations += pol.rounds;
+            self.log.push(json!({
+                "nonassociated_rounds": pol.rounds,
+                "converged": pol.converged,
+                "s": t0.elapsed().as_secs_f64(),
+                "linear_residual": pol.residual,
+            }));
+            if pol.converged {
+                return Some(Ok(pol));
+            }
+        }
+        let t1 = Instant::now();
         let pol = match self
             .stiffness(p)
-            .and_then(|s| problem::polish(p, s, classes, 8, 1e-3 * tol, false))
+            .and_then(|s| problem::polish(p, s, classes, 10, 1e-3 * tol, true))
         {
             Ok(pol) => pol,
             Err(e) => return Some(Err(e)),
@@ -351,8 +401,8 @@ impl<'a> Solve<'a> {
         self.iterations += pol.rounds;
         self.log.push(json!({
             "warm_polish_rounds": pol.rounds,
-            "warm_converged": pol.converged,
-            "s": t0.elapsed().as_secs_f64(),
+            "converged": pol.converged,
+            "s": t1.elapsed().as_secs_f64(),
             "linear_residual": pol.residual,
         }));
         pol.converged.then_some(Ok(pol))
@@ -445,10 +495,7 @@ impl<'a> Solve<'a> {
             let budget = self.inner_cap.saturating_sub(self.iterations);
             if budget == 0 {
                 self.admm = Some(state);
-                return Step::Failed(
-                    Status::MaxIterations,
-                    "ADMM iteration cap reached".into(),
-                );
+                return Step::Failed(Status::MaxIterations, "ADMM iteration cap reached".into());
             }
             let stiff = match self.stiffness(p) {
                 Ok(s) => s,
@@ -502,7 +549,13 @@ impl<'a> Solve<'a> {
 
     /// Checks a candidate Farkas direction `w` (either sign), names the
     /// disks it moves, and cross-checks with the Farkas LP.
-    fn certificate(&self, p: &Problem, w: &[f64], source: &str, always_lp: bool) -> serde_json::Value {
+    fn certificate(
+        &self,
+        p: &Problem,
+        w: &[f64],
+        source: &str,
+        always_lp: bool,
+    ) -> serde_json::Value {
         let nc = p.n_contacts();
         let mut best: Option<(Vec<f64>, f64)> = None;
         for sign in [1.0, -1.0] {
@@ -517,7 +570,11 @@ impl<'a> Solve<'a> {
             let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
             // Dual-cone violation, relative to the largest contact motion.
             let viol = (0..nc)
-                .map(|c| (p.mu * a[2 * c + 1].abs() - a[2 * c]).max(-a[2 * c]).max(0.0))
+                .map(|c| {
+                    (p.mu * a[2 * c + 1].abs() - a[2 * c])
+                        .max(-a[2 * c])
+                        .max(0.0)
+                })
                 .fold(0.0f64, f64::max)
                 / amax;
             let work: f64 = p.b.iter().zip(&ws).map(|(b, w)| b * w).sum();
@@ -620,7 +677,10 @@ impl<'a> Solve<'a> {
         let mut diagnostics = diagnostics;
         if let Some(obj) = diagnostics.as_object_mut() {
             let share = |k: usize, of: usize| if of > 0 { k as f64 / of as f64 } else { 0.0 };
-            obj.insert("friction_limit_share".into(), json!(share(at_limit, loaded)));
+            obj.insert(
+                "friction_limit_share".into(),
+                json!(share(at_limit, loaded)),
+            );
             obj.insert("open_share".into(), json!(share(open, listed)));
             let rel = bed
                 .disks
@@ -642,6 +702,27 @@ impl<'a> Solve<'a> {
             diagnostics,
         }
     }
+}
+
+/// Largest `|f_n - k_n overlap|` over loaded contacts as a fraction of what
+/// `verify` accepts (`1e-6 f_n` plus the rounding of the overlap, `k_n 1e-12 r`).
+/// The convex program's dilatancy at sliding contacts breaks this contract
+/// until the re-linearisation has converged.
+fn force_overlap_mismatch(bed: &Bed, eq: &Equilibrium) -> f64 {
+    let k_n = bed.material.k_n;
+    let pairs = eq.contacts.iter().map(|c| {
+        let r = bed.disks[c.i].r.min(bed.disks[c.j].r);
+        (c.force, c.overlap, r)
+    });
+    let walls = eq
+        .wall_contacts
+        .iter()
+        .map(|c| (c.force, c.overlap, bed.disks[c.i].r));
+    pairs
+        .chain(walls)
+        .filter(|(f, _, _)| *f > 0.0)
+        .map(|(f, ov, r)| (f - k_n * ov).abs() / (1e-6 * f + k_n * 1e-12 * r))
+        .fold(0.0, f64::max)
 }
 
 /// Gravity for scaling: `g`, or 1 m/s^2 when there is none (as `balance` does).

@@ -25,6 +25,53 @@ pub(crate) enum Class {
     Open,
 }
 
+/// A factorisable reduced system: assemble for a class set, then solve.
+pub(crate) trait Reduced {
+    /// Assembles the system of `classes` (plus a relative diagonal shift) and factors it.
+    fn factor_classes(
+        &mut self,
+        op: &Operator,
+        classes: &[Class],
+        mu: f64,
+        kappa: f64,
+        rel_shift: f64,
+    ) -> Result<(), String>;
+    /// Solves with the last factorisation, in place.
+    fn solve(&mut self, x: &mut [f64]);
+}
+
+impl Reduced for Stiffness {
+    fn factor_classes(
+        &mut self,
+        op: &Operator,
+        classes: &[Class],
+        mu: f64,
+        kappa: f64,
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        self.factor(op, classes, mu, kappa, rel_shift)
+    }
+    fn solve(&mut self, x: &mut [f64]) {
+        self.solve_in_place(x)
+    }
+}
+
+impl Reduced for Unsymmetric {
+    fn factor_classes(
+        &mut self,
+        op: &Operator,
+        classes: &[Class],
+        mu: f64,
+        kappa: f64,
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        self.factor(op, classes, mu, kappa, rel_shift)
+    }
+    fn solve(&mut self, x: &mut [f64]) {
+        self.solve_in_place(x)
+    }
+}
+
 /// Assembly pattern, symbolic factorisation and reusable numeric storage.
 pub(crate) struct Stiffness {
     n: usize,
@@ -70,11 +117,15 @@ impl Stiffness {
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| format!("symbolic factorisation: {e:?}"))?;
-        // Two cores shared with others: rayon's default pool, no oversubscription.
-        let par = Par::rayon(0);
-        let factor_mem = MemBuffer::new(
-            symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
-        );
+        // Threads only pay off on large factors; on a shared 2-core machine
+        // rayon's spinning costs more than it saves below that.
+        let par = if n >= 150_000 {
+            Par::rayon(0)
+        } else {
+            Par::Seq
+        };
+        let factor_mem =
+            MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
         let solve_mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, par));
         Ok(Stiffness {
             n,
@@ -185,5 +236,107 @@ impl Stiffness {
             self.par,
             MemStack::new(&mut self.solve_mem),
         );
+    }
+}
+
+/// The non-associated reduced system of the re-linearisation steps: a
+/// sliding contact's normal force follows its overlap exactly (no dilatancy)
+/// and `f_t = s mu f_n`, so its block is `(b_n + s mu b_t) b_n^T`, which is
+/// not symmetric. Sparse LU on the full pattern, symbolic analysis once.
+pub(crate) struct Unsymmetric {
+    n: usize,
+    pattern: SymbolicSparseColMat<usize>,
+    argsort: Argsort<usize>,
+    symbolic: faer::sparse::linalg::solvers::SymbolicLu<usize>,
+    lu: Option<faer::sparse::linalg::solvers::Lu<usize, f64>>,
+    vals: Vec<f64>,
+    /// Numeric factorisations done.
+    pub factorisations: usize,
+}
+
+impl Unsymmetric {
+    /// Analyses the full pattern of `op` plus the diagonal.
+    pub fn new(op: &Operator) -> Result<Self, String> {
+        let n = 3 * op.n_disks;
+        let mut pairs: Vec<Pair<usize, usize>> = (0..n).map(|k| Pair::new(k, k)).collect();
+        for c in 0..op.n_contacts() {
+            let (m, dof, _, _) = op.local(c);
+            for a in 0..m {
+                for b in 0..m {
+                    pairs.push(Pair::new(dof[a], dof[b]));
+                }
+            }
+        }
+        let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
+            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
+        let symbolic = faer::sparse::linalg::solvers::SymbolicLu::try_new(pattern.as_ref())
+            .map_err(|e| format!("symbolic LU: {e:?}"))?;
+        Ok(Unsymmetric {
+            n,
+            pattern,
+            argsort,
+            symbolic,
+            lu: None,
+            vals: Vec::with_capacity(pairs.len()),
+            factorisations: 0,
+        })
+    }
+
+    /// Assembles `M(classes) + shift I` and factors it.
+    pub fn factor(
+        &mut self,
+        op: &Operator,
+        classes: &[Class],
+        mu: f64,
+        kappa: f64,
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        let n = self.n;
+        self.vals.clear();
+        self.vals.resize(n, 0.0);
+        let mut diag = vec![0.0f64; n];
+        for (c, class) in classes.iter().enumerate() {
+            let (m, dof, bn, bt) = op.local(c);
+            for a in 0..m {
+                for b in 0..m {
+                    let v = match *class {
+                        Class::Stick => bn[a] * bn[b] + kappa * bt[a] * bt[b],
+                        Class::Slide(s) => (bn[a] + s * mu * bt[a]) * bn[b],
+                        Class::Open => 0.0,
+                    };
+                    self.vals.push(v);
+                    if a == b {
+                        diag[dof[a]] += v.abs();
+                    }
+                }
+            }
+        }
+        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
+        for k in 0..n {
+            self.vals[k] = if diag[k] > 0.0 {
+                rel_shift * dmax
+            } else {
+                dmax.max(1.0)
+            };
+        }
+        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
+            .map_err(|e| format!("stiffness values: {e:?}"))?;
+        let lu = faer::sparse::linalg::solvers::Lu::try_new_with_symbolic(
+            self.symbolic.clone(),
+            a.as_ref(),
+        )
+        .map_err(|e| format!("numeric LU: {e:?}"))?;
+        self.lu = Some(lu);
+        self.factorisations += 1;
+        Ok(())
+    }
+
+    /// Solves with the last factorisation.
+    pub fn solve_in_place(&mut self, x: &mut [f64]) {
+        use faer::linalg::solvers::SolveCore;
+        let n = self.n;
+        if let Some(lu) = &self.lu {
+            lu.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(x, n, 1));
+        }
     }
 }

@@ -7,7 +7,7 @@
 //! `nu` in the normal cone) makes `delta` the scaled displacement increment
 //! and `f = -C (a + B^T delta)` the force of a sticking contact.
 
-use super::factor::{Class, Stiffness};
+use super::factor::{Class, Reduced};
 use super::network::Operator;
 
 /// A scaled, linearised problem.
@@ -60,7 +60,10 @@ impl Problem {
     }
 
     /// Forces of the given classes at increment `delta`, from `g = B^T delta`.
-    pub fn forces(&self, classes: &[Class], g: &[f64], f: &mut [f64]) {
+    /// Associated: a sliding contact's force is the cone projection of its
+    /// trial force (the convex program's KKT point, with dilatancy).
+    /// Non-associated: its normal force follows the overlap, `f_t = s mu f_n`.
+    pub fn forces(&self, classes: &[Class], g: &[f64], f: &mut [f64], associated: bool) {
         let (mu, kappa) = (self.mu, self.kappa);
         let h = 1.0 + mu * mu / kappa;
         for (c, class) in classes.iter().enumerate() {
@@ -69,7 +72,11 @@ impl Problem {
             let (fn_, ft) = match *class {
                 Class::Stick => (-gn, -kappa * gt),
                 Class::Slide(s) => {
-                    let phi = -(gn + s * mu * gt) / h;
+                    let phi = if associated {
+                        -(gn + s * mu * gt) / h
+                    } else {
+                        -gn
+                    };
                     (phi, s * mu * phi)
                 }
                 Class::Open => (0.0, 0.0),
@@ -142,12 +149,15 @@ const REL_SHIFT: f64 = 1e-12;
 /// `u, R theta`); the forces are unique either way.
 pub(crate) fn polish(
     p: &Problem,
-    stiff: &mut Stiffness,
+    stiff: &mut dyn Reduced,
     mut classes: Vec<Class>,
     max_rounds: usize,
     target: f64,
     strict: bool,
 ) -> Result<Polished, String> {
+    // Strict rounds solve the convex program (associated); the others are
+    // the non-associated re-linearisation steps.
+    let associated = strict;
     let (nc, nd) = (p.n_contacts(), 3 * p.op.n_disks);
     let mut f = vec![0.0; 2 * nc];
     let mut g = vec![0.0; 2 * nc];
@@ -159,10 +169,10 @@ pub(crate) fn polish(
     let mut prev_sets: Vec<Vec<Class>> = Vec::new();
     loop {
         rounds += 1;
-        stiff.factor(&p.op, &classes, p.mu, p.kappa, REL_SHIFT)?;
+        stiff.factor_classes(&p.op, &classes, p.mu, p.kappa, REL_SHIFT)?;
         delta.iter_mut().for_each(|v| *v = 0.0);
         g.iter_mut().for_each(|v| *v = 0.0);
-        p.forces(&classes, &g, &mut f);
+        p.forces(&classes, &g, &mut f, associated);
         residual = p.balance_residual(&f, &mut r);
         let mut best = f64::INFINITY;
         for _ in 0..12 {
@@ -172,13 +182,13 @@ pub(crate) fn polish(
             best = best.min(residual);
             // K d = -(b - B f): the change of B f(delta) is -K d.
             r.iter_mut().for_each(|v| *v = -*v);
-            stiff.solve_in_place(&mut r);
+            stiff.solve(&mut r);
             solves += 1;
             for (d, s) in delta.iter_mut().zip(&r) {
                 *d += s;
             }
             p.op.apply_t(&delta, &mut g);
-            p.forces(&classes, &g, &mut f);
+            p.forces(&classes, &g, &mut f, associated);
             residual = p.balance_residual(&f, &mut r);
         }
         // Complementarity: each contact's force must be the cone projection
@@ -191,17 +201,27 @@ pub(crate) fn polish(
         for c in 0..nc {
             let tn = -(p.a[2 * c] + g[2 * c]);
             let tt = -p.kappa * (p.a[2 * c + 1] + g[2 * c + 1]);
-            let (pn, pt, class) = project(tn, tt, p.mu, p.kappa);
-            if class == classes[c] {
+            if !associated {
+                // Repair real violations only: a sticking force outside the
+                // cone, a negative normal force, an open contact that closes.
+                let floor = 1e-12 * contact_scale(p, c);
+                let next_class = match classes[c] {
+                    Class::Stick if tn < -floor => Some(Class::Open),
+                    Class::Stick if tt.abs() > p.mu * tn * (1.0 + 1e-12) + floor => {
+                        Some(Class::Slide(if tt >= 0.0 { 1.0 } else { -1.0 }))
+                    }
+                    Class::Slide(_) if f[2 * c] < -floor => Some(Class::Open),
+                    Class::Open if tn > floor => Some(Class::Stick),
+                    _ => None,
+                };
+                if let Some(nc_) = next_class {
+                    next[c] = nc_;
+                    changed = true;
+                }
                 continue;
             }
-            // In a re-linearisation step a sliding contact whose trial force
-            // has come back inside the cone is left sliding: the step's fixed
-            // point has no further slip, so the trial force converges onto
-            // the cone's edge and a stick/slide switch there would only flip
-            // back and forth. Real violations (force outside the cone, a
-            // negative normal force, an open contact closing) are repaired.
-            if !strict && class == Class::Stick && matches!(classes[c], Class::Slide(_)) {
+            let (pn, pt, class) = project(tn, tt, p.mu, p.kappa);
+            if class == classes[c] {
                 continue;
             }
             let (fn_, ft) = (f[2 * c], f[2 * c + 1]);
@@ -215,7 +235,7 @@ pub(crate) fn polish(
         }
         // The class set must also be able to carry the load (a set that
         // leaves a disk unsupported has no balanced solution).
-        let balanced = residual <= target.max(1e-11);
+        let balanced = residual <= 100.0 * target;
         if !changed {
             return Ok(Polished {
                 f,

@@ -22,7 +22,10 @@ pub(crate) enum QpOutcome {
     /// Farkas certificate (a collapse mechanism).
     Infeasible { w: Vec<f64>, iterations: u32 },
     /// Anything else (iteration cap, numerical error).
-    Failed { status: SolverStatus, iterations: u32 },
+    Failed {
+        status: SolverStatus,
+        iterations: u32,
+    },
 }
 
 /// `B` as triplets (rows: disk rows; columns: 2 per contact).

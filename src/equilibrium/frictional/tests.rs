@@ -6,7 +6,7 @@ use proptest::prelude::*;
 use super::network::{self, Link, Operator, Other};
 use super::problem::project;
 use crate::balance;
-use crate::bed::{Bed, Contact, Disk, Material, Model, Provenance, Support, WallContact, SCHEMA};
+use crate::bed::{Bed, Contact, Disk, Material, Model, Provenance, SCHEMA, Support, WallContact};
 use crate::container::{Container, Wall};
 
 fn bed_at(points: &[(f64, f64, f64)], width: f64) -> Bed {
