@@ -29,6 +29,10 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Picture of a bed file.
     Render(RenderArgs),
+    /// Many front seeds: packing-fraction statistics (parallel; shardable).
+    Ensemble(Box<EnsembleArgs>),
+    /// Combine shard tables of `ensemble --shard` into one table and summary.
+    EnsembleMerge(MergeArgs),
 }
 
 /// Lengths take unit suffixes: `40um`, `0.4mm`, `0.01` (metres).
@@ -65,7 +69,7 @@ fn dist(s: &str) -> Result<(DistKind, Option<PathBuf>), String> {
 pub enum OrderArg {
     /// Lowest pocket first.
     Lowest,
-    /// Left to right in turn (the paper).
+    /// Pockets in turn along the front (the paper), alternating direction each sweep.
     Sweep,
 }
 
@@ -80,6 +84,8 @@ pub enum ArrangeArg {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers of the main sizes and the `--other-*` sizes (needs --laminae, --width).
+    Laminae,
 }
 
 /// Stage-2 model.
@@ -117,13 +123,75 @@ pub enum MassArg {
     Disk,
 }
 
-/// `generate` options. Every option left out keeps its default (or the value
-/// recorded in the `--from` bed).
+/// `generate` options.
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct GenerateArgs {
     /// Re-run the settings recorded in this bed file (other options override them).
     #[arg(long, value_name = "BED")]
     pub from: Option<PathBuf>,
+    /// The bed's options.
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
+    #[arg(long, value_name = "FILE")]
+    pub out: Vec<PathBuf>,
+    /// Also write an SVG picture here [default: bed.svg when --out is not given].
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+    /// Leave the wall-clock times out, so equal runs give byte-identical files.
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `ensemble` options.
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct EnsembleArgs {
+    /// Number of runs (beds) in the whole ensemble.
+    #[arg(long, default_value_t = 20)]
+    pub runs: usize,
+    /// Run only shard K of N (runs i with i mod N = K - 1), e.g. for a job array.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// The bed's options (`--seed` is the master seed).
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Per-run table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+    /// Leave the wall-clock times out of the table (byte-identical tables).
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors (no progress bar).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `ensemble-merge` options.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard tables written by `ensemble --shard`.
+    #[arg(required = true)]
+    pub tables: Vec<PathBuf>,
+    /// Merged table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+}
+
+/// Options that define a bed. Every option left out keeps its default (or
+/// the value recorded in the `--from` bed).
+#[derive(Debug, Args)]
+pub struct BedArgs {
     /// Number of disks [default: 1000].
     #[arg(long)]
     pub n: Option<usize>,
@@ -131,31 +199,31 @@ pub struct GenerateArgs {
     #[arg(long, value_parser = dist, value_name = "DIST")]
     pub dist: Option<(DistKind, Option<PathBuf>)>,
     /// Smallest radius [default: 40um].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub rmin: Option<f64>,
     /// Largest radius [default: 400um].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub rmax: Option<f64>,
     /// Mean radius (normal, exponential).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub mean: Option<f64>,
     /// Standard deviation of the radius (normal).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub sd: Option<f64>,
     /// Probability of rmax (bernoulli) [default: 0.5].
     #[arg(long)]
     pub p: Option<f64>,
     /// Median radius (lognormal).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub median: Option<f64>,
     /// Log-space standard deviation (lognormal).
     #[arg(long)]
     pub sigma: Option<f64>,
     /// Container width [default: a roughly square bed].
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub width: Option<f64>,
     /// Fill up to this height instead of a number of disks (needs --width).
-    #[arg(long, value_parser = length)]
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
     pub height: Option<f64>,
     /// Seed of the size draws [default: 1].
     #[arg(long)]
@@ -169,6 +237,18 @@ pub struct GenerateArgs {
     /// Size arrangement [default: random].
     #[arg(long, value_enum)]
     pub arrange: Option<ArrangeArg>,
+    /// Layer thicknesses for `--arrange laminae`: main layers, other layers (e.g. 2mm,1mm).
+    #[arg(long, value_name = "T1,T2")]
+    pub laminae: Option<String>,
+    /// Other layers' distribution [default: the main one's].
+    #[arg(long, value_parser = dist, value_name = "DIST")]
+    pub other_dist: Option<(DistKind, Option<PathBuf>)>,
+    /// Other layers' smallest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmin: Option<f64>,
+    /// Other layers' largest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmax: Option<f64>,
     /// Stage-2 model [default: frictional].
     #[arg(long, value_enum)]
     pub model: Option<ModelArg>,
@@ -205,18 +285,6 @@ pub struct GenerateArgs {
     /// Iteration cap of the stage-2 solver.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
-    #[arg(long, value_name = "FILE")]
-    pub out: Vec<PathBuf>,
-    /// Also write an SVG picture here [default: bed.svg when --out is not given].
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
-    /// Leave the wall-clock times out, so equal runs give byte-identical files.
-    #[arg(long)]
-    pub no_timing: bool,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    pub quiet: bool,
 }
 
 /// `verify` options.
@@ -242,9 +310,12 @@ pub struct RenderArgs {
     pub forces: bool,
 }
 
-impl GenerateArgs {
+impl BedArgs {
     /// Applies the options given over `base` (defaults, or a bed's recorded settings).
-    pub fn apply(&self, mut s: GenerateSettings) -> GenerateSettings {
+    ///
+    /// # Errors
+    /// A malformed `--laminae`.
+    pub fn apply(&self, mut s: GenerateSettings) -> Result<GenerateSettings, granpack::Error> {
         macro_rules! set {
             ($field:expr, $value:expr) => {
                 if let Some(v) = $value {
@@ -282,6 +353,7 @@ impl GenerateArgs {
                 ArrangeArg::GradedUp => Arrange::GradedUp,
                 ArrangeArg::GradedDown => Arrange::GradedDown,
                 ArrangeArg::File => Arrange::File,
+                ArrangeArg::Laminae => Arrange::Laminae,
             })
         );
         set!(
@@ -321,7 +393,31 @@ impl GenerateArgs {
         );
         set!(s.equilibrium.tol, self.tol);
         s.equilibrium.max_iter = self.max_iter.or(s.equilibrium.max_iter);
-        s
+        if let Some(spec) = &self.laminae {
+            let bad = || {
+                granpack::Error::setting(
+                    "--laminae",
+                    format!("{spec:?} is not T1,T2 (two lengths, e.g. 2mm,1mm)"),
+                )
+            };
+            let (a, b) = spec.split_once(',').ok_or_else(bad)?;
+            let (a, b) = (length(a).map_err(|_| bad())?, length(b).map_err(|_| bad())?);
+            let mut other = s.sizes.clone();
+            if let Some((kind, file)) = &self.other_dist {
+                other.dist = *kind;
+                other.file = file.clone();
+            }
+            other.rmin = self.other_rmin.or(other.rmin);
+            other.rmax = self.other_rmax.or(other.rmax);
+            // The main distribution's shape parameters do not carry over.
+            (other.mean, other.sd, other.median, other.sigma) = (None, None, None, None);
+            s.packing.laminae = Some(granpack::front::Laminae {
+                thickness: a,
+                other,
+                other_thickness: b,
+            });
+        }
+        Ok(s)
     }
 }
 

@@ -12,7 +12,7 @@ pub enum Order {
     /// Lowest pocket first (priority queue keyed by the landing height of a reference radius).
     #[default]
     Lowest,
-    /// The paper's "in turn": pockets left to right, restarting at the left wall after the right.
+    /// The paper's "in turn": pockets one after another along the front; successive sweeps alternate direction (a one-way sweep builds a ramp).
     Sweep,
 }
 
@@ -29,6 +29,20 @@ pub enum Arrange {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers: the main size distribution and [`PackingSettings::laminae`]'s.
+    Laminae,
+}
+
+/// Alternating layers of two size distributions (the paper's Fig. 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Laminae {
+    /// Thickness of the layers drawn from the main distribution (m).
+    pub thickness: f64,
+    /// The other layers' size distribution.
+    pub other: crate::sizes::SizeSettings,
+    /// Thickness of the other layers (m).
+    pub other_thickness: f64,
 }
 
 /// Stage-1 settings. Lengths in metres.
@@ -47,6 +61,9 @@ pub struct PackingSettings {
     pub repose_deg: f64,
     /// Size arrangement.
     pub arrange: Arrange,
+    /// Layers for [`Arrange::Laminae`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub laminae: Option<Laminae>,
 }
 
 impl Default for PackingSettings {
@@ -58,6 +75,7 @@ impl Default for PackingSettings {
             order: Order::Lowest,
             repose_deg: 30.0,
             arrange: Arrange::Random,
+            laminae: None,
         }
     }
 }
@@ -77,6 +95,17 @@ impl PackingSettings {
         if let Some(h) = self.height {
             crate::bed::positive("--height", h)?;
         }
+        if self.arrange == Arrange::Laminae {
+            let l = self.laminae.as_ref().ok_or_else(|| Error::setting("--laminae", "--arrange laminae needs --laminae THICK,OTHER_THICK and the other layers' sizes"))?;
+            crate::bed::positive("--laminae", l.thickness)?;
+            crate::bed::positive("--laminae", l.other_thickness)?;
+            if self.width.is_none() {
+                return Err(Error::setting(
+                    "--width",
+                    "--arrange laminae needs --width (layer thickness is measured across it)",
+                ));
+            }
+        }
         if !(self.repose_deg.is_finite() && (0.0..=90.0).contains(&self.repose_deg)) {
             return Err(Error::setting(
                 "--repose",
@@ -92,7 +121,7 @@ use std::collections::BinaryHeap;
 
 use crate::bed::Support;
 use crate::container::Wall;
-use crate::grid::Grid;
+use crate::grid::{DiskGrid, Grid};
 
 /// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
 const LEFT: u32 = 0;
@@ -191,7 +220,8 @@ struct Front {
     supports: Vec<[Support; 2]>,
     next: Vec<u32>,
     prev: Vec<u32>,
-    grid: Grid,
+    grid: DiskGrid,
+    rmax: f64,
     /// Scratch: entities overlapped by the current candidate.
     hits: Vec<u32>,
     valley: Vec<bool>,
@@ -212,7 +242,8 @@ impl Front {
             supports: Vec::with_capacity(capacity),
             next: vec![NONE; 3],
             prev: vec![NONE; 3],
-            grid: Grid::new(width, 2.0 * rmax),
+            grid: DiskGrid::new(width, 2.0 * rmax),
+            rmax,
             hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
             stats: PackStats::default(),
@@ -308,17 +339,12 @@ impl Front {
         if y - r < -tw && a != BOTTOM && b != BOTTOM {
             self.hits.push(BOTTOM);
         }
-        let (xy, rr, hits) = (&self.xy, &self.r, &mut self.hits);
-        self.grid.for_each_near(x, y, |k| {
-            let e = k as u32 + FIRST_DISK;
-            if e == a || e == b {
-                return;
-            }
-            let [xk, yk] = xy[k];
-            let s = rr[k] + r;
-            let lim = s - TOL * s;
-            let (dx, dy) = (xk - x, yk - y);
-            if dx * dx + dy * dy < lim * lim {
+        let hits = &mut self.hits;
+        self.grid.for_each_within(x, y, r + self.rmax, |c| {
+            let e = c.k + FIRST_DISK;
+            let lim = (c.r + r) * (1.0 - TOL);
+            let (dx, dy) = (c.x - x, c.y - y);
+            if dx * dx + dy * dy < lim * lim && e != a && e != b {
                 hits.push(e);
             }
         });
@@ -476,7 +502,7 @@ impl Front {
         self.supports.push([sup(c.left), sup(c.right)]);
         self.valley.push(c.valley);
         self.stats.valley_rests += c.valley as usize;
-        self.grid.insert(k, c.x, c.y);
+        self.grid.insert(k, c.x, c.y, r);
         e
     }
 
@@ -538,12 +564,14 @@ pub fn pack(
             'disks: while let Some(r) = next_radius(f.xy.len())? {
                 let mut best: Option<Candidate> = None;
                 let mut placed = None;
-                for _ in 0..MAX_ATTEMPTS {
+                let mut tries = 0;
+                while tries < MAX_ATTEMPTS {
                     let Some(entry) = heap.pop() else { break };
                     let Reverse((_, a, b)) = entry;
                     if !f.on_front(a) || f.next[a as usize] != b {
-                        continue; // stale
+                        continue; // stale: not counted as a try
                     }
+                    tries += 1;
                     match f.attempt(r, a, b) {
                         Ok(c) if c.y + r > height => {
                             // Too high for the bed: this pocket is full for good.
