@@ -57,26 +57,27 @@ fn assert_sound(b: &Bed, eq: &Equilibrium) {
     assert!(res <= 1e-9, "residual {res:e}");
     let k_n = b.material.k_n;
     let mu = b.material.mu;
-    let all = eq
-        .contacts
+    let pairs = eq.contacts.iter().map(|c| {
+        let r = b.disks[c.i].r.min(b.disks[c.j].r);
+        (c.overlap, c.force, c.tangential, r)
+    });
+    let walls = eq
+        .wall_contacts
         .iter()
-        .map(|c| (c.overlap, c.force, c.tangential))
-        .chain(
-            eq.wall_contacts
-                .iter()
-                .map(|c| (c.overlap, c.force, c.tangential)),
-        );
-    for (ov, f, t) in all {
+        .map(|c| (c.overlap, c.force, c.tangential, b.disks[c.i].r));
+    for (ov, f, t, r) in pairs.chain(walls) {
         assert!(f >= 0.0);
         assert!(
             t.abs() <= mu * f * (1.0 + 1e-12) + 1e-300,
             "cone: {t} vs {}",
             mu * f
         );
+        // verify's tolerance: 1e-6 of the force plus the rounding of the overlap.
+        let f_tol = 1e-6 * f + k_n * 1e-12 * r;
         if f > 0.0 {
-            assert!((ov * k_n - f).abs() <= 1e-6 * f, "overlap {ov} force {f}");
+            assert!((ov * k_n - f).abs() <= f_tol, "overlap {ov} force {f}");
         } else {
-            assert!(ov <= 1e-6 * R * 1e-5, "open contact overlaps by {ov}");
+            assert!(ov * k_n <= f_tol, "open contact overlaps by {ov}");
         }
     }
 }
@@ -323,4 +324,43 @@ fn admm_and_clarabel_agree_on_a_100_disk_stage1_bed() {
 #[ignore = "about 10 s on 2 cores; run with --ignored"]
 fn admm_and_clarabel_agree_on_a_1000_disk_stage1_bed() {
     routes_agree(1000, 1);
+}
+
+#[test]
+fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
+{
+    let mut b = stage1_bed(100, 1);
+    b.material.mu = 0.05;
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        let eq = solve(&b, solver);
+        assert_eq!(eq.status, Status::Infeasible, "{:#}", eq.diagnostics);
+        let d = &eq.diagnostics;
+        assert_eq!(d["certificate_valid"], true, "{d:#}");
+        assert_eq!(d["lp_confirmed"], true, "{d:#}");
+        assert!(!d["infeasible_disks"].as_array().expect("listed").is_empty());
+        assert!(eq.contacts.iter().all(|c| c.force == 0.0));
+    }
+}
+
+/// Timing by hand: `N=10000 cargo test --release --test frictional -- --ignored --nocapture timing`.
+#[test]
+#[ignore = "timing, run by hand"]
+fn timing_of_the_default_route_on_a_stage1_bed() {
+    let n: usize = std::env::var("N")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1000);
+    let b = stage1_bed(n, 1);
+    let t = std::time::Instant::now();
+    let eq = solve(&b, SolverKind::Admm);
+    let dt = t.elapsed().as_secs_f64();
+    println!(
+        "N {n}: {:?} in {dt:.3} s, residual {:.2e}, iterations {}, outer {}, friction-limit share {}, open share {}",
+        eq.status,
+        residual(&b, &eq),
+        eq.iterations,
+        eq.diagnostics["outer_iterations"],
+        eq.diagnostics["friction_limit_share"],
+        eq.diagnostics["open_share"],
+    );
 }

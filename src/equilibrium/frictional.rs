@@ -94,7 +94,7 @@ const MAX_OUTER: usize = 200;
 const DEFAULT_INNER: usize = 20_000;
 /// Largest bed for which an ADMM infeasibility certificate is also
 /// cross-checked with the Farkas LP (Clarabel's time grows ~N^2.3).
-const LP_CHECK_MAX_DISKS: usize = 20_000;
+const LP_CHECK_MAX_DISKS: usize = 5_000;
 
 /// Solves the frictional model with `solver` ([`SolverKind::Admm`] or [`SolverKind::Qp`]).
 ///
@@ -288,6 +288,7 @@ impl<'a> Solve<'a> {
             "steps": self.log,
             "n_links": self.links.len(),
             "n_potential": self.links.iter().filter(|l| l.potential).count(),
+            "factor_nnz": self.stiff.as_ref().map(|s| s.factor_nnz()),
             "displacements": "least-norm increment (scaled u, R theta) per re-linearisation",
             "time_s": start.elapsed().as_secs_f64(),
         });
@@ -491,6 +492,9 @@ impl<'a> Solve<'a> {
             state = AdmmState::cold(nc);
         }
         let (mut stable_for, mut eps) = (10usize, 1e-4);
+        // Whether the factor holds K0 (the polish refactors it for its classes).
+        let mut k0_ready = false;
+        let mut diverging = 0usize;
         loop {
             let budget = self.inner_cap.saturating_sub(self.iterations);
             if budget == 0 {
@@ -503,8 +507,11 @@ impl<'a> Solve<'a> {
             };
             // The small shift keeps a bed with a free rolling mode (a lone
             // disk on one contact) factorable; ADMM only needs the active set.
-            if let Err(e) = stiff.factor(&p.op, &vec![Class::Stick; nc], p.mu, p.kappa, 1e-12) {
-                return Step::Failed(Status::NumericalFailure, e);
+            if !k0_ready {
+                if let Err(e) = stiff.factor(&p.op, &vec![Class::Stick; nc], p.mu, p.kappa, 1e-12) {
+                    return Step::Failed(Status::NumericalFailure, e);
+                }
+                k0_ready = true;
             }
             let mut it = 0usize;
             let stop = admm::run(p, stiff, &mut state, budget, stable_for, eps, &mut it);
@@ -514,7 +521,12 @@ impl<'a> Solve<'a> {
                 AdmmStop::Stable(c) => c,
                 AdmmStop::Budget(c) => c,
                 AdmmStop::Diverging(w) => {
-                    let cert = self.certificate(p, &w, "admm", false);
+                    diverging += 1;
+                    // The multipliers' direction converges slowly when the
+                    // mechanism is local; after a few stalls let the Farkas
+                    // LP decide where it is affordable.
+                    let lp = diverging == 3 && p.op.n_disks <= LP_CHECK_MAX_DISKS;
+                    let cert = self.certificate(p, &w, "admm", lp);
                     if cert["certificate_valid"] == json!(true) {
                         self.admm = Some(state);
                         return Step::Infeasible(cert);
@@ -523,6 +535,7 @@ impl<'a> Solve<'a> {
                 }
             };
             let stiff = self.stiff.as_mut().expect("built above");
+            k0_ready = false;
             let pol = match problem::polish(p, stiff, classes, 12, 1e-3 * tol, true) {
                 Ok(pol) => pol,
                 Err(e) => return Step::Failed(Status::NumericalFailure, e),

@@ -124,8 +124,9 @@ pub(crate) fn run(
             return AdmmStop::Stable(classes);
         }
         // An infeasible problem shows as multipliers growing along a fixed
-        // direction while the primal residual stalls.
-        if it >= 200 && it % 100 == 0 && primal > 1e-3 {
+        // direction while ADMM does not settle; a local mechanism (a few
+        // disks) barely moves the global residuals, so ask on a schedule.
+        if it >= 300 && it % 300 == 0 {
             let dl: Vec<f64> = rhs.iter().zip(&lambda_prev).map(|(a, b)| a - b).collect();
             return AdmmStop::Diverging(dl);
         }

@@ -201,13 +201,9 @@ impl Stiffness {
         }
         let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
         self.shift = rel_shift * dmax;
-        for k in 0..n {
+        for (v, d) in self.vals[..n].iter_mut().zip(&diag) {
             // A disk whose every contact is open still gets a pivot.
-            self.vals[k] = if diag[k] > 0.0 {
-                self.shift
-            } else {
-                dmax.max(1.0)
-            };
+            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
         }
         let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
             .map_err(|e| format!("stiffness values: {e:?}"))?;
@@ -312,8 +308,8 @@ impl Unsymmetric {
             }
         }
         let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-        for k in 0..n {
-            self.vals[k] = if diag[k] > 0.0 {
+        for (v, d) in self.vals[..n].iter_mut().zip(&diag) {
+            *v = if *d > 0.0 {
                 rel_shift * dmax
             } else {
                 dmax.max(1.0)

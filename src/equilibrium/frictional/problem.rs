@@ -101,13 +101,6 @@ impl Problem {
         worst
     }
 
-    /// Elastic energy in scaled units, `sum 1/2 f_n^2 + 1/2 f_t^2 / kappa`.
-    pub fn energy(&self, f: &[f64]) -> f64 {
-        f.chunks_exact(2)
-            .map(|c| 0.5 * c[0] * c[0] + 0.5 * c[1] * c[1] / self.kappa)
-            .sum()
-    }
-
     /// Classes from the projection of the trial (sticking) forces at `g = B^T delta`.
     pub fn classify(&self, g: &[f64], classes: &mut [Class]) {
         for (c, class) in classes.iter_mut().enumerate() {
@@ -132,8 +125,6 @@ pub(crate) struct Polished {
     pub converged: bool,
     /// Largest per-disk balance residual of the linearised problem.
     pub residual: f64,
-    /// Refinement solves in all rounds.
-    pub solves: usize,
 }
 
 /// Relative size of the diagonal shift that keeps zero-energy modes factorable.
@@ -164,7 +155,6 @@ pub(crate) fn polish(
     let mut r = vec![0.0; nd];
     let mut delta = vec![0.0; nd];
     let mut rounds = 0;
-    let mut solves = 0;
     let mut residual;
     let mut prev_sets: Vec<Vec<Class>> = Vec::new();
     loop {
@@ -183,7 +173,6 @@ pub(crate) fn polish(
             // K d = -(b - B f): the change of B f(delta) is -K d.
             r.iter_mut().for_each(|v| *v = -*v);
             stiff.solve(&mut r);
-            solves += 1;
             for (d, s) in delta.iter_mut().zip(&r) {
                 *d += s;
             }
@@ -244,7 +233,6 @@ pub(crate) fn polish(
                 rounds,
                 converged: balanced,
                 residual,
-                solves,
             });
         }
         if rounds >= max_rounds || prev_sets.contains(&next) {
@@ -265,7 +253,6 @@ pub(crate) fn polish(
                 rounds,
                 converged: admissible && balanced,
                 residual,
-                solves,
             });
         }
         prev_sets.push(std::mem::replace(&mut classes, next));

@@ -55,7 +55,10 @@ fn all_links(n: usize) -> Vec<Link> {
     out
 }
 
-fn config() -> impl Strategy<Value = (Vec<(f64, f64, f64)>, Vec<f64>, Vec<f64>)> {
+/// Disks `(x, y, r)`, forces per link, and a displacement per disk.
+type Config = (Vec<(f64, f64, f64)>, Vec<f64>, Vec<f64>);
+
+fn config() -> impl Strategy<Value = Config> {
     (2usize..5).prop_flat_map(|n| {
         let nl = n * (n - 1) / 2 + 3 * n;
         (
