@@ -36,10 +36,26 @@
 //! 1e-2 m g. Each outer step linearises about the current positions: the
 //! linear terms are the current overlaps (`a_n = -overlap`) and the current
 //! tangential spring stretch (`a_t = -f_t / k_t`, the friction history), and
-//! the step's increment is added to the displacement. It stops when the
-//! residual from the final positions and listed forces (the contract of
-//! [`crate::balance::residuals`]) is within the tolerance.
+//! the step's increment is added to the displacement.
 //!
+//! The convex program's multipliers are *associated* displacements: a
+//! sliding contact dilates (its overlap falls short of `f_n / k_n` by
+//! `mu` times its slip), and the bed file is checked against
+//! `f_n = k_n overlap` from the final positions. Re-linearising about the
+//! true overlaps lets the bed creep until no contact slips any further: the
+//! fixed point is the non-associated (no dilatancy) equilibrium. Near it
+//! (residual <= 1e-6) a step first tries the non-associated system directly
+//! (sliding normal force from the overlap, `f_t = s mu f_n`; a non-symmetric
+//! block, sparse LU), which reaches the fixed point in one step when the
+//! classes hold. Later steps start from the previous classes (both routes, so
+//! both follow the same path); Clarabel or ADMM run again only when those
+//! classes cannot be repaired. The solve stops when the residual from the
+//! final positions and listed forces (the contract of
+//! [`crate::balance::residuals`]) is within the tolerance *and* every loaded
+//! contact has `f_n = k_n overlap` well inside what `verify` accepts.
+//!
+//! The creep is what costs: a 1000-disk bed takes ~65 outer steps (measured).
+
 //! # Displacements
 //! The forces are unique; the displacements are not once contacts open or
 //! slide (a disk left free to roll). Each step takes the least-norm
