@@ -552,7 +552,7 @@ impl<'a> Solve<'a> {
             };
             let stiff = self.stiff.as_mut().expect("built above");
             k0_ready = false;
-            let pol = match problem::polish(p, stiff, classes, 12, 1e-3 * tol, true) {
+            let pol = match problem::polish(p, stiff, classes, 30, 1e-3 * tol, true) {
                 Ok(pol) => pol,
                 Err(e) => return Step::Failed(Status::NumericalFailure, e),
             };

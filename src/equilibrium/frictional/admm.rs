@@ -116,7 +116,14 @@ pub(crate) fn run(
                 changes += 1;
             }
         }
-        unchanged = if changes == 0 { unchanged + 1 } else { 0 };
+        // On large beds a handful of degenerate contacts keep flipping
+        // between faces for long; the polish settles those, so a few per
+        // thousand count as stable.
+        unchanged = if changes <= nc / 1000 {
+            unchanged + 1
+        } else {
+            0
+        };
         let zn = norm(&st.z).max(1e-300);
         let primal = pr2.sqrt() / zn;
         let dual = rho * dz2.sqrt() / (rho * norm(&st.y)).max(zn);
