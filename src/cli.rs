@@ -29,6 +29,12 @@ pub enum Command {
     Verify(VerifyArgs),
     /// Picture of a bed file.
     Render(RenderArgs),
+    /// Many front seeds: packing-fraction statistics (parallel; shardable).
+    Ensemble(Box<EnsembleArgs>),
+    /// Combine shard tables of `ensemble --shard` into one table and summary.
+    EnsembleMerge(MergeArgs),
+    /// One stage-1 packing, many starts: the distinct equilibria.
+    Multistart(MultistartArgs),
 }
 
 /// Lengths take unit suffixes: `40um`, `0.4mm`, `0.01` (metres).
@@ -65,7 +71,7 @@ fn dist(s: &str) -> Result<(DistKind, Option<PathBuf>), String> {
 pub enum OrderArg {
     /// Lowest pocket first.
     Lowest,
-    /// Left to right in turn (the paper).
+    /// Pockets in turn along the front (the paper), alternating direction each sweep.
     Sweep,
 }
 
@@ -80,6 +86,8 @@ pub enum ArrangeArg {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers of the main sizes and the `--other-*` sizes (needs --laminae, --width).
+    Laminae,
 }
 
 /// Stage-2 model.
@@ -117,14 +125,109 @@ pub enum MassArg {
     Disk,
 }
 
-/// `generate` options. Every option left out keeps its default (or the value
-/// recorded in the `--from` bed).
+/// `generate` options.
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
 pub struct GenerateArgs {
     /// Re-run the settings recorded in this bed file (other options override them).
     #[arg(long, value_name = "BED")]
     pub from: Option<PathBuf>,
+    /// The bed's options.
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
+    #[arg(long, value_name = "FILE")]
+    pub out: Vec<PathBuf>,
+    /// Also write an SVG picture here [default: bed.svg when --out is not given].
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+    /// Leave the wall-clock times out, so equal runs give byte-identical files.
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `ensemble` options.
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct EnsembleArgs {
+    /// Number of runs (beds) in the whole ensemble.
+    #[arg(long, default_value_t = 20)]
+    pub runs: usize,
+    /// Run only shard K of N (runs i with i mod N = K - 1), e.g. for a job array.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// The bed's options (`--seed` is the master seed).
+    #[command(flatten)]
+    pub bed: BedArgs,
+    /// Per-run table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+    /// Leave the wall-clock times out of the table (byte-identical tables).
+    #[arg(long)]
+    pub no_timing: bool,
+    /// Print nothing but errors (no progress bar).
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// `multistart` options.
+#[derive(Debug, Args)]
+pub struct MultistartArgs {
+    /// A stage-1 bed (`generate --model none`).
+    pub bed: PathBuf,
+    /// Number of starts (the first is the unperturbed packing).
+    #[arg(long, default_value_t = 20)]
+    pub starts: usize,
+    /// Random displacement of each disk at the start, in radii.
+    #[arg(long, default_value_t = 0.05)]
+    pub amplitude: f64,
+    /// Seed of the perturbations.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Model [default: bonded].
+    #[arg(long, value_enum)]
+    pub model: Option<ModelArg>,
+    /// Solver [default: the model's].
+    #[arg(long, value_enum)]
+    pub solver: Option<SolverArg>,
+    /// Residual tolerance.
+    #[arg(long, default_value_t = 1e-9)]
+    pub tol: f64,
+    /// Two results are one equilibrium when no disk differs by more than this many mean radii.
+    #[arg(long, default_value_t = 1e-6)]
+    pub cluster_tol: f64,
+    /// Report (JSON).
+    #[arg(long, value_name = "FILE", default_value = "multistart.json")]
+    pub out: PathBuf,
+    /// Write each distinct equilibrium as FILE-<k>.json and FILE-<k>.svg with this prefix.
+    #[arg(long, value_name = "PREFIX")]
+    pub beds: Option<PathBuf>,
+}
+
+/// `ensemble-merge` options.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Shard tables written by `ensemble --shard`.
+    #[arg(required = true)]
+    pub tables: Vec<PathBuf>,
+    /// Merged table [default: ensemble.csv].
+    #[arg(long, value_name = "FILE", default_value = "ensemble.csv")]
+    pub csv: PathBuf,
+    /// Histogram of the packing fraction [default: the table's name with .svg].
+    #[arg(long, value_name = "FILE")]
+    pub hist: Option<PathBuf>,
+}
+
+/// Options that define a bed. Every option left out keeps its default (or
+/// the value recorded in the `--from` bed).
+#[derive(Debug, Args)]
+pub struct BedArgs {
     /// Number of disks [default: 1000].
     #[arg(long)]
     pub n: Option<usize>,
@@ -170,6 +273,18 @@ pub struct GenerateArgs {
     /// Size arrangement [default: random].
     #[arg(long, value_enum)]
     pub arrange: Option<ArrangeArg>,
+    /// Layer thicknesses for `--arrange laminae`: main layers, other layers (e.g. 2mm,1mm).
+    #[arg(long, value_name = "T1,T2")]
+    pub laminae: Option<String>,
+    /// Other layers' distribution [default: the main one's].
+    #[arg(long, value_parser = dist, value_name = "DIST")]
+    pub other_dist: Option<(DistKind, Option<PathBuf>)>,
+    /// Other layers' smallest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmin: Option<f64>,
+    /// Other layers' largest radius.
+    #[arg(long, value_parser = length, allow_hyphen_values = true)]
+    pub other_rmax: Option<f64>,
     /// Stage-2 model [default: frictional].
     #[arg(long, value_enum)]
     pub model: Option<ModelArg>,
@@ -206,18 +321,6 @@ pub struct GenerateArgs {
     /// Iteration cap of the stage-2 solver.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
-    #[arg(long, value_name = "FILE")]
-    pub out: Vec<PathBuf>,
-    /// Also write an SVG picture here [default: bed.svg when --out is not given].
-    #[arg(long, value_name = "FILE")]
-    pub svg: Option<PathBuf>,
-    /// Leave the wall-clock times out, so equal runs give byte-identical files.
-    #[arg(long)]
-    pub no_timing: bool,
-    /// Print nothing but errors.
-    #[arg(long, short)]
-    pub quiet: bool,
 }
 
 /// `verify` options.
@@ -243,9 +346,36 @@ pub struct RenderArgs {
     pub forces: bool,
 }
 
-impl GenerateArgs {
+impl ModelArg {
+    /// The library's model.
+    pub fn model(self) -> Model {
+        match self {
+            ModelArg::None => Model::None,
+            ModelArg::Frictional => Model::Frictional,
+            ModelArg::Contact => Model::Contact,
+            ModelArg::Bonded => Model::Bonded,
+        }
+    }
+}
+
+impl SolverArg {
+    /// The library's solver.
+    pub fn kind(self) -> SolverKind {
+        match self {
+            SolverArg::Qp => SolverKind::Qp,
+            SolverArg::Admm => SolverKind::Admm,
+            SolverArg::Newton => SolverKind::Newton,
+            SolverArg::Lbfgs => SolverKind::Lbfgs,
+        }
+    }
+}
+
+impl BedArgs {
     /// Applies the options given over `base` (defaults, or a bed's recorded settings).
-    pub fn apply(&self, mut s: GenerateSettings) -> GenerateSettings {
+    ///
+    /// # Errors
+    /// A malformed `--laminae`.
+    pub fn apply(&self, mut s: GenerateSettings) -> Result<GenerateSettings, granpack::Error> {
         macro_rules! set {
             ($field:expr, $value:expr) => {
                 if let Some(v) = $value {
@@ -283,17 +413,10 @@ impl GenerateArgs {
                 ArrangeArg::GradedUp => Arrange::GradedUp,
                 ArrangeArg::GradedDown => Arrange::GradedDown,
                 ArrangeArg::File => Arrange::File,
+                ArrangeArg::Laminae => Arrange::Laminae,
             })
         );
-        set!(
-            s.equilibrium.model,
-            self.model.map(|m| match m {
-                ModelArg::None => Model::None,
-                ModelArg::Frictional => Model::Frictional,
-                ModelArg::Contact => Model::Contact,
-                ModelArg::Bonded => Model::Bonded,
-            })
-        );
+        set!(s.equilibrium.model, self.model.map(ModelArg::model));
         if self.rigid {
             s.equilibrium.model = Model::Rigid;
         }
@@ -301,12 +424,7 @@ impl GenerateArgs {
             s.equilibrium.bonded_walls = true;
         }
         if let Some(solver) = self.solver {
-            s.equilibrium.solver = Some(match solver {
-                SolverArg::Qp => SolverKind::Qp,
-                SolverArg::Admm => SolverKind::Admm,
-                SolverArg::Newton => SolverKind::Newton,
-                SolverArg::Lbfgs => SolverKind::Lbfgs,
-            });
+            s.equilibrium.solver = Some(solver.kind());
         }
         set!(s.material.k_n, self.k_n);
         s.material.k_t = self.k_t.or(s.material.k_t);
@@ -322,7 +440,31 @@ impl GenerateArgs {
         );
         set!(s.equilibrium.tol, self.tol);
         s.equilibrium.max_iter = self.max_iter.or(s.equilibrium.max_iter);
-        s
+        if let Some(spec) = &self.laminae {
+            let bad = || {
+                granpack::Error::setting(
+                    "--laminae",
+                    format!("{spec:?} is not T1,T2 (two lengths, e.g. 2mm,1mm)"),
+                )
+            };
+            let (a, b) = spec.split_once(',').ok_or_else(bad)?;
+            let (a, b) = (length(a).map_err(|_| bad())?, length(b).map_err(|_| bad())?);
+            let mut other = s.sizes.clone();
+            if let Some((kind, file)) = &self.other_dist {
+                other.dist = *kind;
+                other.file = file.clone();
+            }
+            other.rmin = self.other_rmin.or(other.rmin);
+            other.rmax = self.other_rmax.or(other.rmax);
+            // The main distribution's shape parameters do not carry over.
+            (other.mean, other.sd, other.median, other.sigma) = (None, None, None, None);
+            s.packing.laminae = Some(granpack::front::Laminae {
+                thickness: a,
+                other,
+                other_thickness: b,
+            });
+        }
+        Ok(s)
     }
 }
 

@@ -12,7 +12,7 @@ pub enum Order {
     /// Lowest pocket first (priority queue keyed by the landing height of a reference radius).
     #[default]
     Lowest,
-    /// The paper's "in turn": pockets left to right, restarting at the left wall after the right.
+    /// The paper's "in turn": pockets one after another along the front; successive sweeps alternate direction (a one-way sweep builds a ramp).
     Sweep,
 }
 
@@ -29,6 +29,20 @@ pub enum Arrange {
     GradedDown,
     /// The order of a radius-list file.
     File,
+    /// Alternating layers: the main size distribution and [`PackingSettings::laminae`]'s.
+    Laminae,
+}
+
+/// Alternating layers of two size distributions (the paper's Fig. 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Laminae {
+    /// Thickness of the layers drawn from the main distribution (m).
+    pub thickness: f64,
+    /// The other layers' size distribution.
+    pub other: crate::sizes::SizeSettings,
+    /// Thickness of the other layers (m).
+    pub other_thickness: f64,
 }
 
 /// Stage-1 settings. Lengths in metres.
@@ -47,6 +61,9 @@ pub struct PackingSettings {
     pub repose_deg: f64,
     /// Size arrangement.
     pub arrange: Arrange,
+    /// Layers for [`Arrange::Laminae`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub laminae: Option<Laminae>,
 }
 
 impl Default for PackingSettings {
@@ -58,6 +75,7 @@ impl Default for PackingSettings {
             order: Order::Lowest,
             repose_deg: 30.0,
             arrange: Arrange::Random,
+            laminae: None,
         }
     }
 }
@@ -76,6 +94,17 @@ impl PackingSettings {
         }
         if let Some(h) = self.height {
             crate::bed::positive("--height", h)?;
+        }
+        if self.arrange == Arrange::Laminae {
+            let l = self.laminae.as_ref().ok_or_else(|| Error::setting("--laminae", "--arrange laminae needs --laminae THICK,OTHER_THICK and the other layers' sizes"))?;
+            crate::bed::positive("--laminae", l.thickness)?;
+            crate::bed::positive("--laminae", l.other_thickness)?;
+            if self.width.is_none() {
+                return Err(Error::setting(
+                    "--width",
+                    "--arrange laminae needs --width (layer thickness is measured across it)",
+                ));
+            }
         }
         if !(self.repose_deg.is_finite() && (0.0..=90.0).contains(&self.repose_deg)) {
             return Err(Error::setting(
@@ -192,6 +221,7 @@ struct Front {
     next: Vec<u32>,
     prev: Vec<u32>,
     grid: DiskGrid,
+    rmax: f64,
     /// Scratch: entities overlapped by the current candidate.
     hits: Vec<u32>,
     valley: Vec<bool>,
@@ -213,6 +243,7 @@ impl Front {
             next: vec![NONE; 3],
             prev: vec![NONE; 3],
             grid: DiskGrid::new(width, 2.0 * rmax),
+            rmax,
             hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
             stats: PackStats::default(),
@@ -309,7 +340,7 @@ impl Front {
             self.hits.push(BOTTOM);
         }
         let hits = &mut self.hits;
-        self.grid.for_each_near(x, y, |c| {
+        self.grid.for_each_within(x, y, r + self.rmax, |c| {
             let e = c.k + FIRST_DISK;
             let lim = (c.r + r) * (1.0 - TOL);
             let (dx, dy) = (c.x - x, c.y - y);

@@ -11,12 +11,14 @@
 pub mod balance;
 pub mod bed;
 pub mod container;
+pub mod ensemble;
 pub mod equilibrium;
 pub mod error;
 pub mod front;
 pub mod grid;
 pub mod io;
 pub mod metrics;
+pub mod multistart;
 pub mod pipeline;
 pub mod sizes;
 pub mod units;
