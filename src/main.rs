@@ -260,9 +260,10 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
         w.write_all(b"\n")
     })?;
     println!(
-        "{} starts ({} failed): {} distinct equilibria of the {} model",
+        "{} starts ({} failed, {} not converged): {} distinct equilibria of the {} model",
         report.starts,
         report.failed,
+        report.unconverged,
         report.equilibria.len(),
         model.name()
     );

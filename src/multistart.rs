@@ -71,6 +71,8 @@ pub struct MultistartReport {
     pub starts: usize,
     /// Starts whose solve failed with an error (not counted in any equilibrium).
     pub failed: usize,
+    /// Starts whose result did not reach the residual tolerance (not counted either).
+    pub unconverged: usize,
     /// Distinct equilibria, most visited first.
     pub equilibria: Vec<Equilibrium>,
     /// The relaxed bed of each distinct equilibrium, same order.
@@ -156,10 +158,25 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     settings.equilibrium.validate()?;
     let rmean = bed.disks.iter().map(|d| d.r).sum::<f64>() / bed.disks.len().max(1) as f64;
     let mut found: Vec<(Equilibrium, Bed)> = Vec::new();
-    let mut failed = 0;
+    let (mut failed, mut unconverged) = (0, 0);
     for s in 0..settings.starts {
-        let start_bed = start(bed, s, settings);
-        let eq = match crate::equilibrium::relax(&start_bed, &settings.equilibrium) {
+        // The frictional problem is posed on the packing's own geometry (the
+        // friction springs are unstretched there), so moving its disks would
+        // pose another problem: its starts are the solver routes instead.
+        let (start_bed, eq_settings) = if settings.equilibrium.model == Model::Frictional {
+            let routes = crate::equilibrium::SolverKind::allowed_for(Model::Frictional);
+            let solver = Some(routes[s % routes.len()]);
+            (
+                bed.clone(),
+                EquilibriumSettings {
+                    solver,
+                    ..settings.equilibrium.clone()
+                },
+            )
+        } else {
+            (start(bed, s, settings), settings.equilibrium.clone())
+        };
+        let eq = match crate::equilibrium::relax(&start_bed, &eq_settings) {
             Ok(eq) => eq,
             Err(_) => {
                 failed += 1;
@@ -169,6 +186,10 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
         let mut relaxed = eq.applied_to(bed, settings.equilibrium.model);
         relaxed.metrics = crate::metrics::measure(&relaxed);
         let residual = crate::balance::residuals(&relaxed).max();
+        if residual > settings.equilibrium.tol {
+            unconverged += 1;
+            continue;
+        }
         let same = found.iter_mut().find(|(_, b)| {
             b.disks
                 .iter()
@@ -186,10 +207,12 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
             .map(|(p, q)| (p.x - q.x).hypot(p.y - q.y))
             .fold(0.0, f64::max)
             / rmean;
-        let minimum = eq
-            .diagnostics
-            .get("positive_definite")
-            .and_then(|v| v.as_bool());
+        // Positive definite Hessian at the result: no zero and no negative pivots.
+        let count = |key: &str| eq.diagnostics.get(key).and_then(|v| v.as_u64());
+        let minimum = match (count("hessian_negative"), count("hessian_zero")) {
+            (Some(neg), Some(zero)) => Some(neg == 0 && zero == 0),
+            _ => None,
+        };
         found.push((
             Equilibrium {
                 first_start: s,
@@ -213,6 +236,7 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     Ok(MultistartReport {
         starts: settings.starts,
         failed,
+        unconverged,
         equilibria,
         beds,
     })

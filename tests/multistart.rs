@@ -1,0 +1,69 @@
+//! Multiple equilibria of one packing: frictional has one (a strictly convex
+//! problem), bonded (the paper's eq. 1) has several.
+
+use granpack::Model;
+use granpack::equilibrium::EquilibriumSettings;
+use granpack::multistart::{MultistartSettings, run};
+use granpack::pipeline::{GenerateSettings, stage1};
+
+fn packing(n: usize) -> granpack::Bed {
+    let mut s = GenerateSettings::default();
+    s.packing.n = Some(n);
+    s.equilibrium.model = Model::None;
+    stage1(&s).unwrap()
+}
+
+#[test]
+fn frictional_routes_reach_one_and_the_same_equilibrium() {
+    let bed = packing(30);
+    let settings = MultistartSettings {
+        starts: 3,
+        equilibrium: EquilibriumSettings {
+            model: Model::Frictional,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let report = run(&bed, &settings).unwrap();
+    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    assert_eq!(report.equilibria.len(), 1, "{:?}", report.equilibria);
+    assert_eq!(report.equilibria[0].starts, 3);
+}
+
+#[test]
+fn bonded_starts_are_clustered_and_every_equilibrium_is_balanced() {
+    let bed = packing(20);
+    let settings = MultistartSettings {
+        starts: 5,
+        amplitude: 0.1,
+        ..Default::default()
+    };
+    let report = run(&bed, &settings).unwrap();
+    let visits: usize = report.equilibria.iter().map(|e| e.starts).sum();
+    assert_eq!(visits + report.failed + report.unconverged, 5);
+    assert!(!report.equilibria.is_empty());
+    for (e, b) in report.equilibria.iter().zip(&report.beds) {
+        assert!(e.max_residual <= 1e-9, "{e:?}");
+        assert_eq!(granpack::balance::residuals(b).max(), e.max_residual);
+    }
+    // Distinct means distinct: representatives differ by more than the clustering tolerance.
+    let rmean = bed.disks.iter().map(|d| d.r).sum::<f64>() / bed.disks.len() as f64;
+    for a in 0..report.beds.len() {
+        for b in a + 1..report.beds.len() {
+            let diff = report.beds[a]
+                .disks
+                .iter()
+                .zip(&report.beds[b].disks)
+                .map(|(p, q)| (p.x - q.x).hypot(p.y - q.y))
+                .fold(0.0, f64::max);
+            assert!(diff > settings.cluster_tol * rmean);
+        }
+    }
+}
+
+#[test]
+fn multistart_refuses_a_relaxed_bed() {
+    let mut bed = packing(10);
+    bed.model = Model::Frictional;
+    assert!(run(&bed, &MultistartSettings::default()).is_err());
+}
