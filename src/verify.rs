@@ -31,6 +31,9 @@ pub struct VerifyReport {
     pub packing_fraction: Option<f64>,
     /// Every violation, one sentence each.
     pub violations: Vec<String>,
+    /// Overlapping pairs that a `bonded` bed does not list: its model lets
+    /// pairs it did not bond pass through each other (not a violation).
+    pub passed_through: usize,
 }
 
 impl VerifyReport {
@@ -41,8 +44,17 @@ impl VerifyReport {
             .map_or("n/a".into(), |p| format!("{p:.6}"));
         match self.violations.first() {
             None => format!(
-                "ok: {} disks, max residual {:.3e}, packing fraction {phi}",
-                self.n_disks, self.max_residual
+                "ok: {} disks, max residual {:.3e}, packing fraction {phi}{}",
+                self.n_disks,
+                self.max_residual,
+                if self.passed_through > 0 {
+                    format!(
+                        "; {} unbonded pairs pass through each other, as the bonded model allows",
+                        self.passed_through
+                    )
+                } else {
+                    String::new()
+                }
             ),
             Some(first) if self.violations.len() == 1 => format!("violation: {first}"),
             Some(first) => format!(
@@ -80,6 +92,7 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
         bed.model,
         Model::Contact | Model::Rigid | Model::Bonded | Model::None
     );
+    let mut passed_through = 0;
     let mut listed = std::collections::HashSet::with_capacity(bed.contacts.len());
     for (c, ct) in bed.contacts.iter().enumerate() {
         let (a, b) = (&bed.disks[ct.i], &bed.disks[ct.j]);
@@ -155,9 +168,15 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
                     let s = d.r + o.r;
                     let ov = s - (d.x - o.x).hypot(d.y - o.y);
                     if ov > allowed(s) && !listed.contains(&(j, k)) {
-                        v.push(format!(
-                            "disks {j} and {k} overlap by {ov:e} m but no contact is listed"
-                        ));
+                        if bed.model == Model::Bonded {
+                            // Eq. (1) has no force between pairs it did not bond:
+                            // they pass through each other, which the model allows.
+                            passed_through += 1;
+                        } else {
+                            v.push(format!(
+                                "disks {j} and {k} overlap by {ov:e} m but no contact is listed"
+                            ));
+                        }
                     }
                 }
             });
@@ -187,6 +206,7 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
         max_residual,
         packing_fraction: phi,
         violations: v,
+        passed_through,
     }
 }
 

@@ -465,3 +465,37 @@ fn bad_bed_files_and_unwritable_outputs_exit_2_with_one_line() {
     let meta = std::fs::metadata("/dev/full").unwrap();
     assert!(!meta.is_file(), "/dev/full must stay a device");
 }
+
+#[test]
+fn every_model_writes_a_relaxed_bed_that_verify_accepts() {
+    let dir = tempdir("models");
+    let cases: &[(&str, &[&str])] = &[
+        ("frictional", &["--n", "150"]),
+        ("frictional-qp", &["--n", "100", "--solver", "qp"]),
+        ("contact", &["--n", "40", "--model", "contact"]),
+        ("rigid", &["--n", "40", "--model", "contact", "--rigid"]),
+        (
+            "bonded",
+            &["--n", "40", "--model", "bonded", "--bonded-walls"],
+        ),
+    ];
+    for (name, args) in cases {
+        let out = format!("{name}.json");
+        let mut a = vec!["generate", "--out", out.as_str(), "-q"];
+        a.extend_from_slice(args);
+        let o = granpack(&dir, &a);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let bed = granpack::io::read_bed(&dir.join(&out)).unwrap();
+        assert_eq!(bed.metrics.status.as_deref(), Some("converged"), "{name}");
+        assert!(bed.metrics.max_residual.unwrap() <= 1e-9, "{name}");
+        let v = granpack(&dir, &["verify", &out]);
+        let line = String::from_utf8_lossy(&v.stdout);
+        assert_eq!(v.status.code(), Some(0), "{name}: {line}");
+        assert!(line.starts_with("ok:"), "{name}: {line}");
+    }
+}

@@ -47,7 +47,8 @@ impl SolverKind {
         match model {
             Model::None => None,
             Model::Frictional => Some(SolverKind::Admm),
-            Model::Contact | Model::Rigid | Model::Bonded => Some(SolverKind::Newton),
+            Model::Contact | Model::Bonded => Some(SolverKind::Newton),
+            Model::Rigid => Some(SolverKind::Qp),
         }
     }
 
