@@ -206,7 +206,9 @@ pub struct GenerateArgs {
     /// Iteration cap of the stage-2 solver.
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Output file(s); format from the extension: .json, .csv, .svg [default: bed.json].
+    /// Output file(s); format from the extension: .json bed file, .csv (+ -contacts.csv),
+    /// .data or .in (LAMMPS data file + input deck, both <stem>.data and <stem>.in),
+    /// .vtk / .vtu (ParaView), .yade (x y z r), .svg [default: bed.json].
     #[arg(long, value_name = "FILE")]
     pub out: Vec<PathBuf>,
     /// Also write an SVG picture here [default: bed.svg when --out is not given].

@@ -11,7 +11,10 @@ use crate::error::{Error, Result};
 
 pub mod csv;
 pub mod json;
+pub mod lammps;
 pub mod svg;
+pub mod vtk;
+pub mod yade;
 
 /// Output format, chosen from the file extension.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,6 +25,16 @@ pub enum Format {
     Csv,
     /// SVG picture (`.svg`).
     Svg,
+    /// LAMMPS data file (`.data`); the input deck `<stem>.in` is written beside it.
+    LammpsData,
+    /// LAMMPS input deck (`.in`); the data file `<stem>.data` it reads is written beside it.
+    LammpsInput,
+    /// Legacy ASCII VTK polydata (`.vtk`).
+    Vtk,
+    /// XML VTK unstructured grid (`.vtu`).
+    Vtu,
+    /// YADE `x y z r` sphere text (`.yade`).
+    Yade,
 }
 
 impl Format {
@@ -39,10 +52,15 @@ impl Format {
             Some("json") => Ok(Format::Json),
             Some("csv") => Ok(Format::Csv),
             Some("svg") => Ok(Format::Svg),
+            Some("data") => Ok(Format::LammpsData),
+            Some("in") => Ok(Format::LammpsInput),
+            Some("vtk") => Ok(Format::Vtk),
+            Some("vtu") => Ok(Format::Vtu),
+            Some("yade") => Ok(Format::Yade),
             other => Err(Error::setting(
                 "--out",
                 format!(
-                    "{}: unknown output format {:?} (use .json, .csv or .svg)",
+                    "{}: unknown output format {:?} (use .json, .csv, .data, .in, .vtk, .vtu, .yade or .svg)",
                     path.display(),
                     other.unwrap_or("")
                 ),
@@ -110,7 +128,26 @@ pub fn write_bed(bed: &Bed, path: &Path) -> Result<()> {
             write_atomic(path, |w| csv::write_disks(bed, w))?;
             write_atomic(&contacts, |w| csv::write_contacts(bed, w))
         }
+        Format::LammpsData | Format::LammpsInput => {
+            let (data, deck) = lammps_pair(path);
+            let data_name = data
+                .file_name()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            write_atomic(&data, |w| lammps::write_data(bed, w))?;
+            write_atomic(&deck, |w| lammps::write_input(bed, &data_name, w))
+        }
+        Format::Vtk => write_atomic(path, |w| vtk::write_legacy(bed, w)),
+        Format::Vtu => write_atomic(path, |w| vtk::write_xml(bed, w)),
+        Format::Yade => write_atomic(path, |w| yade::write(bed, w)),
     }
+}
+
+/// The LAMMPS pair for `--out` `path` (`.data` or `.in`): `(<stem>.data, <stem>.in)`
+/// in the same directory. The deck names the data file without a directory,
+/// so it runs from the directory that holds both.
+pub fn lammps_pair(path: &Path) -> (PathBuf, PathBuf) {
+    (path.with_extension("data"), path.with_extension("in"))
 }
 
 /// Reads and validates a bed file.
