@@ -855,3 +855,156 @@ fn lammps_holds_two_disks_against_the_walls_carrying_a_third() {
     let start = run_lammps(&lmp, &bed, "arch-no-walls", 0);
     assert!(start.get(0, "c_fmax") > 0.1, "{}", start.get(0, "c_fmax"));
 }
+
+/// The check on a generated bed: a `contact`-model bed (frictionless
+/// soft disks, stage 2) exported with mu = 0 stays put under LAMMPS.
+/// mm grains: LAMMPS works on absolute coordinates in doubles, so its force
+/// noise is ~k_n ulp(y); for 40 um grains high in a cm bed that alone is
+/// ~2e-6 m g, above the 1e-6 bound, whatever granpack writes.
+#[test]
+fn lammps_holds_a_generated_contact_bed() {
+    let Some(lmp) = lammps() else { return };
+    let mut s = GenerateSettings {
+        seed: 11,
+        ..Default::default()
+    };
+    s.packing.n = Some(60);
+    s.sizes.dist = DistKind::Uniform;
+    s.sizes.rmin = Some(0.5e-3);
+    s.sizes.rmax = Some(1.0e-3);
+    s.material.mu = Some(0.0);
+    s.equilibrium.model = Model::Contact;
+    let (bed, status) = match granpack::pipeline::generate(&s, false) {
+        Ok(r) => r,
+        // Until the contact model is merged its placeholder says so.
+        Err(e) if e.to_string().contains("not built yet") => {
+            eprintln!(
+                "NOTE: the contact model is not built yet: generated-bed LAMMPS check skipped"
+            );
+            return;
+        }
+        Err(e) => panic!("{e}"),
+    };
+    assert_eq!(
+        status.map(|s| s.name()),
+        Some("converged"),
+        "{:?}",
+        bed.metrics
+    );
+    assert_eq!(bed.model, Model::Contact);
+    assert!(bed.contacts.iter().any(|c| c.overlap > 0.0));
+    assert_stays_put(&lmp, &bed, "contact-bed");
+}
+
+/// A polydisperse bed pushed out of equilibrium: every disk moved by up to
+/// 1e-3 of its radius, contacts and wall contacts listed with `k_n overlap`
+/// from the new positions. LAMMPS's force on every atom at the start must be
+/// granpack's net load (contacts, walls, gravity) and its mass the bed's:
+/// the mapping checked atom by atom where the forces are of order m g.
+#[test]
+fn lammps_forces_match_granpack_atom_by_atom() {
+    let Some(lmp) = lammps() else { return };
+    for mass in [MassModel::Sphere, MassModel::Disk] {
+        let mut bed = small_bed(mass);
+        bed.model = Model::Contact;
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut rand = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for d in &mut bed.disks {
+            d.x += 2e-3 * d.r * rand();
+            d.y += 2e-3 * d.r * rand() - 1e-3 * d.r;
+        }
+        let k = bed.material.k_n;
+        bed.contacts.clear();
+        bed.wall_contacts.clear();
+        let n = bed.disks.len();
+        for i in 0..n {
+            for j in i + 1..n {
+                let (a, b) = (&bed.disks[i], &bed.disks[j]);
+                let overlap = a.r + b.r - (a.x - b.x).hypot(a.y - b.y);
+                if overlap > 0.0 {
+                    bed.contacts.push(Contact {
+                        i,
+                        j,
+                        overlap,
+                        force: k * overlap,
+                        tangential: 0.0,
+                    });
+                }
+            }
+            let d = &bed.disks[i];
+            for wall in Wall::ALL {
+                let overlap = bed.container.wall_overlap(wall, d.x, d.y, d.r);
+                if overlap > 0.0 {
+                    bed.wall_contacts.push(WallContact {
+                        i,
+                        wall,
+                        overlap,
+                        force: k * overlap,
+                        tangential: 0.0,
+                    });
+                }
+            }
+        }
+        assert!(bed.contacts.len() > n / 2 && bed.wall_contacts.len() > 2);
+        let loads = granpack::balance::net_loads(&bed);
+        let dir = tempdir(&format!("per-atom-{mass:?}"));
+        io::write_bed(&bed, &dir.join("bed.data")).unwrap();
+        // After `run 0` the forces are those of the starting configuration.
+        let mut deck = std::fs::read_to_string(dir.join("bed.in")).unwrap();
+        deck.push_str(
+            "write_dump all custom forces.dump id mass fx fy modify sort id format float %.17g\n",
+        );
+        std::fs::write(dir.join("bed.in"), deck).unwrap();
+        let out = Command::new(&lmp)
+            .current_dir(&dir)
+            .args([
+                "-in", "bed.in", "-var", "nsteps", "0", "-log", "none", "-nocite",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stdout)
+        );
+        let dump = std::fs::read_to_string(dir.join("forces.dump")).unwrap();
+        let rows: Vec<Vec<f64>> = dump
+            .lines()
+            .skip_while(|l| !l.starts_with("ITEM: ATOMS"))
+            .skip(1)
+            .map(|l| l.split_whitespace().map(num).collect())
+            .collect();
+        assert_eq!(rows.len(), n);
+        let mut worst: f64 = 0.0;
+        let mut largest: f64 = 0.0;
+        for (k, row) in rows.iter().enumerate() {
+            let d = &bed.disks[k];
+            assert_eq!(row[0] as usize, k + 1);
+            assert!(
+                (row[1] / d.m - 1.0).abs() < 1e-13,
+                "mass {} vs {}",
+                row[1],
+                d.m
+            );
+            let w = d.m * bed.material.g;
+            let f = loads.force[k];
+            let err = (row[2] - f[0]).hypot(row[3] - f[1]) / w;
+            worst = worst.max(err);
+            largest = largest.max(f[0].hypot(f[1]) / w);
+        }
+        eprintln!(
+            "per-atom {mass:?}: max |F_lammps - F_granpack| / m g = {worst:.3e} (max |F| / m g = {largest:.3e})"
+        );
+        assert!(largest > 1.0, "the perturbation loads the bed");
+        assert!(
+            worst <= 1e-6,
+            "max |F_lammps - F_granpack| / m g = {worst:e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -211,7 +211,11 @@ pub fn write_input(bed: &Bed, data_file: &str, w: &mut dyn Write) -> std::io::Re
     )?;
     writeln!(
         w,
-        "# Run: lmp -in THIS_FILE   [-var nsteps N] (0: forces at the start only)"
+        "# Run it in the directory that holds {data_file}: lmp -in THIS_FILE [-var nsteps N]"
+    )?;
+    writeln!(
+        w,
+        "# (nsteps 0: the forces at the start only; thermo c_fmax is then the equilibrium residual)."
     )?;
     writeln!(w, "# Bed model: {}.", model_note(bed.model))?;
     writeln!(w, "#")?;
