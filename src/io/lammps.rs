@@ -139,6 +139,9 @@ pub fn write_data(bed: &Bed, w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(w, "{ylo:?} {yhi:?} ylo yhi")?;
     writeln!(w, "{zlo:?} {zhi:?} zlo zhi")?;
     writeln!(w)?;
+    if bed.disks.is_empty() {
+        return Ok(());
+    }
     writeln!(w, "Atoms # sphere")?;
     writeln!(w)?;
     for (k, d) in bed.disks.iter().enumerate() {
@@ -281,11 +284,11 @@ pub fn write_input(bed: &Bed, data_file: &str, w: &mut dyn Write) -> std::io::Re
     )?;
     writeln!(
         w,
-        "# Note: LAMMPS 28Mar23 up to Jun26 had a radius factor too many in fix wall/gran hooke"
+        "# Note: the fix wall/gran manual says LAMMPS 28Mar23 to Jun26 put an extra contact-radius"
     )?;
     writeln!(
         w,
-        "#   tangential friction (its manual says so); it does not matter at mu = 0."
+        "#   factor in gran/hooke tangential friction: irrelevant at mu = 0, check it for mu > 0."
     )?;
     writeln!(w)?;
     writeln!(
@@ -365,4 +368,77 @@ pub fn write_input(bed: &Bed, data_file: &str, w: &mut dyn Write) -> std::io::Re
     writeln!(w, "thermo          1000")?;
     writeln!(w, "run             ${{nsteps}}")?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bed::{Disk, Material, Metrics, Provenance, SCHEMA, Support};
+    use crate::container::{Container, Wall};
+
+    fn bed(mass: MassModel, radii: &[f64]) -> Bed {
+        let material = Material {
+            mass,
+            ..Material::default()
+        };
+        Bed {
+            schema: SCHEMA.into(),
+            provenance: Provenance::default(),
+            container: Container { width: 0.01 },
+            material,
+            model: Model::Contact,
+            disks: radii
+                .iter()
+                .enumerate()
+                .map(|(k, &r)| Disk {
+                    x: 0.001 + 0.002 * k as f64,
+                    y: r,
+                    r,
+                    m: mass.mass(r, material.density),
+                    supports: [Support::Wall(Wall::Bottom); 2],
+                    theta: None,
+                })
+                .collect(),
+            contacts: Vec::new(),
+            wall_contacts: Vec::new(),
+            metrics: Metrics::default(),
+        }
+    }
+
+    #[test]
+    fn density_column_gives_the_bed_mass_in_both_models() {
+        for mass in [MassModel::Sphere, MassModel::Disk] {
+            let b = bed(mass, &[1e-4, 7e-4]);
+            for d in &b.disks {
+                let lammps = 4.0 / 3.0 * std::f64::consts::PI * d.r.powi(3) * atom_density(&b, d.r);
+                assert!((lammps / d.m - 1.0).abs() < 1e-14);
+            }
+        }
+    }
+
+    #[test]
+    fn damping_gives_the_lightest_pair_its_restitution() {
+        let b = bed(MassModel::Sphere, &[1e-4, 5e-4]);
+        let m_eff = 0.5 * b.disks[0].m;
+        let k = b.material.k_n;
+        // Damped oscillator m x'' + m gamma x' + k x = 0: e = exp(-zeta pi / sqrt(1 - zeta^2)).
+        let zeta = damping(&b) * m_eff / (2.0 * (k * m_eff).sqrt());
+        let e = (-zeta * std::f64::consts::PI / (1.0 - zeta * zeta).sqrt()).exp();
+        assert!((e - RESTITUTION).abs() < 1e-12, "e = {e}");
+        let t_c = std::f64::consts::PI * (m_eff / k).sqrt();
+        assert!((timestep(&b) * STEPS_PER_COLLISION / t_c - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn an_empty_bed_still_writes_a_header_and_deck() {
+        let b = bed(MassModel::Sphere, &[]);
+        let mut data = Vec::new();
+        write_data(&b, &mut data).unwrap();
+        let data = String::from_utf8(data).unwrap();
+        assert!(data.contains("\n0 atoms\n") && !data.contains("Atoms #"));
+        let mut deck = Vec::new();
+        write_input(&b, "bed.data", &mut deck).unwrap();
+        let deck = String::from_utf8(deck).unwrap();
+        assert!(!deck.contains("inf") && !deck.contains("NaN"));
+    }
 }
