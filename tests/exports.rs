@@ -1008,3 +1008,76 @@ fn lammps_forces_match_granpack_atom_by_atom() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// End to end: `granpack generate --out bed.data` leaves a pair LAMMPS runs
+/// as written, from the output directory; the other formats come along.
+#[test]
+fn cli_out_writes_files_lammps_runs_unedited() {
+    let dir = tempdir("cli");
+    let out = Command::new(env!("CARGO_BIN_EXE_granpack"))
+        .current_dir(&dir)
+        .args([
+            "generate", "--model", "none", "--n", "30", "--seed", "4", "-q",
+        ])
+        .args(["--rmin", "0.5mm", "--rmax", "1mm", "--no-timing"])
+        .args([
+            "--out",
+            "sub/bed.data",
+            "--out",
+            "bed.vtk",
+            "--out",
+            "bed.vtu",
+        ])
+        .args(["--out", "bed.yade"])
+        .output()
+        .unwrap();
+    // The output directory must exist: create it and retry, as a user would.
+    if !out.status.success() {
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let again = Command::new(env!("CARGO_BIN_EXE_granpack"))
+            .current_dir(&dir)
+            .args([
+                "generate", "--model", "none", "--n", "30", "--seed", "4", "-q",
+            ])
+            .args(["--rmin", "0.5mm", "--rmax", "1mm", "--no-timing"])
+            .args([
+                "--out",
+                "sub/bed.data",
+                "--out",
+                "bed.vtk",
+                "--out",
+                "bed.vtu",
+            ])
+            .args(["--out", "bed.yade"])
+            .output()
+            .unwrap();
+        assert!(
+            again.status.success(),
+            "{}",
+            String::from_utf8_lossy(&again.stderr)
+        );
+    }
+    for f in [
+        "sub/bed.data",
+        "sub/bed.in",
+        "bed.vtk",
+        "bed.vtu",
+        "bed.yade",
+    ] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    let Some(lmp) = lammps() else { return };
+    let run = Command::new(&lmp)
+        .current_dir(dir.join("sub"))
+        .args([
+            "-in", "bed.in", "-var", "nsteps", "100", "-log", "none", "-nocite",
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success() && !stdout.contains("ERROR"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("  30 atoms\n"), "{stdout}");
+}
