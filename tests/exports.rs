@@ -1014,6 +1014,7 @@ fn lammps_forces_match_granpack_atom_by_atom() {
 #[test]
 fn cli_out_writes_files_lammps_runs_unedited() {
     let dir = tempdir("cli");
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_granpack"))
         .current_dir(&dir)
         .args([
@@ -1031,32 +1032,11 @@ fn cli_out_writes_files_lammps_runs_unedited() {
         .args(["--out", "bed.yade"])
         .output()
         .unwrap();
-    // The output directory must exist: create it and retry, as a user would.
-    if !out.status.success() {
-        std::fs::create_dir_all(dir.join("sub")).unwrap();
-        let again = Command::new(env!("CARGO_BIN_EXE_granpack"))
-            .current_dir(&dir)
-            .args([
-                "generate", "--model", "none", "--n", "30", "--seed", "4", "-q",
-            ])
-            .args(["--rmin", "0.5mm", "--rmax", "1mm", "--no-timing"])
-            .args([
-                "--out",
-                "sub/bed.data",
-                "--out",
-                "bed.vtk",
-                "--out",
-                "bed.vtu",
-            ])
-            .args(["--out", "bed.yade"])
-            .output()
-            .unwrap();
-        assert!(
-            again.status.success(),
-            "{}",
-            String::from_utf8_lossy(&again.stderr)
-        );
-    }
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for f in [
         "sub/bed.data",
         "sub/bed.in",
