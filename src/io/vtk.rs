@@ -92,13 +92,21 @@ pub fn write_legacy(bed: &Bed, w: &mut dyn Write) -> std::io::Result<()> {
     for d in &bed.disks {
         writeln!(w, "{:?} {:?} 0.0", d.x, d.y)?;
     }
-    writeln!(w, "VERTICES {n} {}", 2 * n)?;
-    for k in 0..n {
-        writeln!(w, "1 {k}")?;
+    // Empty sections are left out (an empty bed is then a valid, empty dataset).
+    if n > 0 {
+        writeln!(w, "VERTICES {n} {}", 2 * n)?;
+        for k in 0..n {
+            writeln!(w, "1 {k}")?;
+        }
     }
-    writeln!(w, "LINES {m} {}", 3 * m)?;
-    for c in &bed.contacts {
-        writeln!(w, "2 {} {}", c.i, c.j)?;
+    if m > 0 {
+        writeln!(w, "LINES {m} {}", 3 * m)?;
+        for c in &bed.contacts {
+            writeln!(w, "2 {} {}", c.i, c.j)?;
+        }
+    }
+    if n == 0 {
+        return Ok(());
     }
     writeln!(w, "POINT_DATA {n}")?;
     for (name, values) in point_arrays(bed) {
