@@ -7,7 +7,8 @@
 //! disks against the walls carrying a third) start with net forces
 //! <= 1e-6 m g and move <= 1e-6 of the mean radius in 2000 steps, which
 //! checks units, the stiffness mapping, masses, walls and gravity at once.
-//! Without LAMMPS these tests fail when `CI` is set and say so otherwise.
+//! A generated `contact` bed (mu = 0) gets the same check. Without LAMMPS
+//! these tests fail when `CI` is set and say so otherwise.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -874,17 +875,7 @@ fn lammps_holds_a_generated_contact_bed() {
     s.sizes.rmax = Some(1.0e-3);
     s.material.mu = Some(0.0);
     s.equilibrium.model = Model::Contact;
-    let (bed, status) = match granpack::pipeline::generate(&s, false) {
-        Ok(r) => r,
-        // Until the contact model is merged its placeholder says so.
-        Err(e) if e.to_string().contains("not built yet") => {
-            eprintln!(
-                "NOTE: the contact model is not built yet: generated-bed LAMMPS check skipped"
-            );
-            return;
-        }
-        Err(e) => panic!("{e}"),
-    };
+    let (bed, status) = granpack::pipeline::generate(&s, false).unwrap();
     assert_eq!(
         status.map(|s| s.name()),
         Some("converged"),
