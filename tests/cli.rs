@@ -499,3 +499,68 @@ fn every_model_writes_a_relaxed_bed_that_verify_accepts() {
         assert!(line.starts_with("ok:"), "{name}: {line}");
     }
 }
+
+#[test]
+fn extreme_stiffness_and_friction_give_a_valid_bed_or_a_clear_status() {
+    let dir = tempdir("extreme2");
+    // k_n r / (m g) from ~1e2 to ~1e12 for the default sizes (mean r 220 um).
+    for kn in ["0.5", "50", "5e3", "5e5", "5e7", "5e9"] {
+        let o = granpack(
+            &dir,
+            &[
+                "generate",
+                "--n",
+                "60",
+                "--k-n",
+                kn,
+                "--out",
+                "kn.json",
+                "-q",
+                "--no-timing",
+            ],
+        );
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "k_n {kn}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let v = granpack(&dir, &["verify", "kn.json"]);
+        assert_eq!(
+            v.status.code(),
+            Some(0),
+            "k_n {kn}: {}",
+            String::from_utf8_lossy(&v.stdout)
+        );
+    }
+    let o = granpack(
+        &dir,
+        &[
+            "generate",
+            "--n",
+            "60",
+            "--mu",
+            "10",
+            "--out",
+            "mu10.json",
+            "-q",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0));
+    assert_eq!(
+        granpack(&dir, &["verify", "mu10.json"]).status.code(),
+        Some(0)
+    );
+    // Without friction the isostatic stage-1 network cannot stand: a status, exit 3, the bed still written.
+    let o = granpack(
+        &dir,
+        &[
+            "generate", "--n", "60", "--mu", "0", "--out", "mu0.json", "-q",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(3));
+    let bed = granpack::io::read_bed(&dir.join("mu0.json")).unwrap();
+    assert_eq!(bed.metrics.status.as_deref(), Some("infeasible"));
+    let text = std::fs::read_to_string(dir.join("mu0.json")).unwrap();
+    assert!(!text.contains("NaN") && !text.contains("inf\""));
+}
