@@ -33,6 +33,8 @@ pub enum Command {
     Ensemble(Box<EnsembleArgs>),
     /// Combine shard tables of `ensemble --shard` into one table and summary.
     EnsembleMerge(MergeArgs),
+    /// Reproduce the paper's Tables 1-3 and figures (writes tables/, figures/, README.md).
+    Tables(TablesArgs),
 }
 
 /// Lengths take unit suffixes: `40um`, `0.4mm`, `0.01` (metres).
@@ -186,6 +188,35 @@ pub struct MergeArgs {
     /// Histogram of the packing fraction [default: the table's name with .svg].
     #[arg(long, value_name = "FILE")]
     pub hist: Option<PathBuf>,
+}
+
+/// `tables` options.
+#[derive(Debug, Args)]
+pub struct TablesArgs {
+    /// Output directory (tables/, figures/, README.md are written inside).
+    #[arg(long, value_name = "DIR", default_value = "paper")]
+    pub out: PathBuf,
+    /// CI-sized run: small beds, few seeds, no DEM unless --dem-n is given.
+    #[arg(long)]
+    pub quick: bool,
+    /// Seeds per distribution in Table 2 [default: 20; quick 4].
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Skip the LAMMPS DEM column even if `lmp` is on PATH.
+    #[arg(long)]
+    pub no_dem: bool,
+    /// Disks of the DEM pour [default: as Table 1's bed].
+    #[arg(long)]
+    pub dem_n: Option<usize>,
+    /// CPU-time cap of the DEM run in seconds [default: 300].
+    #[arg(long, default_value_t = 300.0)]
+    pub dem_cap: f64,
+    /// Largest bed of the complexity fit [default: 100000; quick 3000].
+    #[arg(long)]
+    pub max_n: Option<usize>,
+    /// Skip a stage-2 scaling point predicted to take longer than this (s).
+    #[arg(long)]
+    pub scaling_budget: Option<f64>,
 }
 
 /// Options that define a bed. Every option left out keeps its default (or

@@ -18,6 +18,7 @@ pub mod front;
 pub mod grid;
 pub mod io;
 pub mod metrics;
+pub mod paper;
 pub mod pipeline;
 pub mod sizes;
 pub mod units;

@@ -10,7 +10,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::Parser;
 
-use cli::{Cli, Command, EnsembleArgs, GenerateArgs, MergeArgs, RenderArgs, VerifyArgs};
+use cli::{
+    Cli, Command, EnsembleArgs, GenerateArgs, MergeArgs, RenderArgs, TablesArgs, VerifyArgs,
+};
 use granpack::equilibrium::Status;
 use granpack::pipeline::GenerateSettings;
 
@@ -48,6 +50,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         Command::Render(args) => render(&args),
         Command::Ensemble(args) => ensemble(&args),
         Command::EnsembleMerge(args) => ensemble_merge(&args),
+        Command::Tables(args) => tables(&args),
     }
 }
 
@@ -230,5 +233,48 @@ fn finish_ensemble(
         print!("{}", granpack::ensemble::summary_text(records));
         println!("wrote {}, {}", display(csv), display(hist));
     }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn tables(args: &TablesArgs) -> Result<ExitCode> {
+    use granpack::paper::{DemSettings, TablesSettings, find_lmp};
+    let mut ts = if args.quick {
+        TablesSettings::quick(args.out.clone())
+    } else {
+        TablesSettings::full(args.out.clone())
+    };
+    if let Some(s) = args.seeds {
+        ts.seeds = s;
+    }
+    if let Some(max) = args.max_n {
+        ts.scaling_n.retain(|&n| n <= max);
+    }
+    if let Some(b) = args.scaling_budget {
+        ts.scaling_budget_s = b;
+    }
+    ts.command = std::env::args()
+        .skip(1)
+        .fold("granpack".to_string(), |a, b| a + " " + &b);
+    let dem_wanted = !args.no_dem && (!args.quick || args.dem_n.is_some());
+    match (dem_wanted, find_lmp()) {
+        (true, Some(lmp)) => {
+            ts.dem = Some(DemSettings {
+                lmp,
+                n: args.dem_n.unwrap_or(ts.n),
+                cap_s: args.dem_cap,
+                ke_tol: 1e-8,
+            });
+        }
+        (true, None) => ts.dem_skipped = "lmp not found on PATH".into(),
+        (false, _) if args.no_dem => ts.dem_skipped = "skipped with --no-dem".into(),
+        (false, _) => {}
+    }
+    let report = granpack::paper::run(&ts, &mut |line| eprintln!("tables: {line}"))?;
+    println!(
+        "wrote {} files under {} in {:.1} s",
+        report.files.len(),
+        display(&ts.out),
+        report.seconds
+    );
     Ok(ExitCode::SUCCESS)
 }

@@ -1,0 +1,271 @@
+//! `granpack tables`: the quick (CI-sized) run writes every table, figure and
+//! the README with plausible content; the pieces behave (fits, dump reader,
+//! DEM deck); the LAMMPS column runs where `lmp` is installed.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use granpack::paper;
+
+fn tempdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("granpack-paper-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Rows of a CSV file as maps from the header's names.
+fn csv(path: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            assert_eq!(cells.len(), header.len(), "{}: {l}", path.display());
+            header
+                .iter()
+                .cloned()
+                .zip(cells.iter().map(|c| c.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+fn num(s: &str) -> Option<f64> {
+    s.parse().ok()
+}
+
+#[test]
+fn quick_tables_write_every_file_with_plausible_content() {
+    let dir = tempdir("quick");
+    let out = dir.join("paper");
+    let t0 = std::time::Instant::now();
+    let o = Command::new(env!("CARGO_BIN_EXE_granpack"))
+        .args(["tables", "--quick", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let secs = t0.elapsed().as_secs_f64();
+    assert!(secs < 50.0, "quick run took {secs:.1} s");
+    for f in [
+        "README.md",
+        "tables/table1.md",
+        "tables/table1.csv",
+        "tables/table2.md",
+        "tables/table2.csv",
+        "tables/table3.md",
+        "tables/table3.csv",
+        "tables/scaling.csv",
+        "figures/fig4a-normal.svg",
+        "figures/fig4b-bernoulli.svg",
+        "figures/fig4c-exponential.svg",
+        "figures/fig4d-uniform.svg",
+        "figures/fig6a-laminae.svg",
+        "figures/fig6b-graded-up.svg",
+        "figures/fig6c-graded-down.svg",
+        "figures/force-chains.svg",
+        "figures/hist-normal.svg",
+    ] {
+        let p = out.join(f);
+        let len = std::fs::metadata(&p)
+            .unwrap_or_else(|_| panic!("{f} missing"))
+            .len();
+        assert!(len > 100, "{f} is {len} bytes");
+        if f.ends_with(".svg") {
+            let text = std::fs::read_to_string(&p).unwrap();
+            assert!(
+                text.starts_with("<svg") && text.trim_end().ends_with("</svg>"),
+                "{f}"
+            );
+        }
+    }
+
+    // Table 1: the stage-1 column always has numbers; the granpack column
+    // either has numbers or is empty because stage 2 reported why.
+    let t1 = csv(&out.join("tables/table1.csv"));
+    let row = |q: &str| t1.iter().find(|r| r["quantity"] == q).unwrap().clone();
+    let phi_aft = num(&row("packing_fraction")["aft"]).unwrap();
+    assert!(phi_aft > 0.7 && phi_aft < 0.9, "stage-1 phi {phi_aft}");
+    let t_aft = num(&row("time")["aft"]).unwrap();
+    assert!(t_aft > 0.0 && t_aft < 1.0, "stage-1 time {t_aft}");
+    let exponent = num(&row("measured_complexity")["aft"]).unwrap();
+    // Sub-millisecond timings on a shared machine: only plausibility here.
+    assert!(
+        exponent > 0.5 && exponent < 2.5,
+        "stage-1 exponent {exponent}"
+    );
+    assert_eq!(row("gravity_overlaps")["aft"], "false");
+    let md1 = std::fs::read_to_string(out.join("tables/table1.md")).unwrap();
+    match num(&row("packing_fraction")["granpack"]) {
+        Some(phi) => {
+            assert!(phi > 0.7 && phi < 0.9, "granpack phi {phi}");
+            assert_eq!(row("gravity_overlaps")["granpack"], "true");
+            let res = num(&row("max_residual_F_over_mg")["granpack"]).unwrap();
+            assert!(res < 1e-6, "residual {res}");
+        }
+        None => assert!(md1.contains("stage 2 unavailable"), "{md1}"),
+    }
+    assert!(md1.contains("skipped with --quick") || md1.contains("DEM:"));
+    assert!(md1.contains("0.825"), "draft numbers quoted");
+
+    // Table 2: four distributions, stage-1 packing fractions plausible.
+    let t2 = csv(&out.join("tables/table2.csv"));
+    let names: Vec<&str> = t2.iter().map(|r| r["distribution"].as_str()).collect();
+    assert_eq!(names, ["normal", "bernoulli", "exponential", "uniform"]);
+    for r in &t2 {
+        assert_eq!(r["runs"], "4");
+        let phi1 = num(&r["phi_stage1_mean"]).unwrap();
+        assert!(phi1 > 0.7 && phi1 < 0.92, "{r:?}");
+        if let Some(phi) = num(&r["phi_mean"]) {
+            assert!(phi > 0.7 && phi < 0.92, "{r:?}");
+            assert!(num(&r["porosity_mean"]).unwrap() > 0.05);
+        }
+    }
+
+    // Table 3: a k_n sweep over four decades and a mu sweep.
+    let t3 = csv(&out.join("tables/table3.csv"));
+    let ks: Vec<f64> = t3
+        .iter()
+        .filter(|r| r["sweep"] == "k_n")
+        .map(|r| num(&r["k_n"]).unwrap())
+        .collect();
+    assert!(
+        ks.iter().fold(0.0f64, |a, &b| a.max(b)) / ks.iter().fold(f64::INFINITY, |a, &b| a.min(b))
+            >= 1e4
+    );
+    assert!(t3.iter().any(|r| r["sweep"] == "mu"));
+    for r in t3.iter().filter(|r| r["status"] == "converged") {
+        let phi = num(&r["packing_fraction"]).unwrap();
+        assert!(phi > 0.7 && phi < 0.9, "{r:?}");
+        assert!(num(&r["max_overlap_over_r"]).unwrap() > 0.0);
+    }
+    // Where stage 2 ran, overlaps fall as k_n grows.
+    let ov: Vec<(f64, f64)> = t3
+        .iter()
+        .filter(|r| r["sweep"] == "k_n" && r["status"] == "converged")
+        .map(|r| {
+            (
+                num(&r["k_n"]).unwrap(),
+                num(&r["mean_overlap_over_r"]).unwrap(),
+            )
+        })
+        .collect();
+    if ov.len() >= 2 {
+        let slope = paper::fit_slope(&ov).unwrap();
+        assert!(slope < -0.8 && slope > -1.2, "overlap ~ k_n^{slope}");
+    }
+
+    let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
+    for needle in [
+        "tables --quick",
+        "solid area fraction",
+        "isostatic",
+        "Fig. 5",
+        "multistart",
+        "Table 3",
+    ] {
+        assert!(readme.contains(needle), "README lacks {needle:?}");
+    }
+}
+
+#[test]
+fn exponent_fit_recovers_a_power_law() {
+    let pts: Vec<(usize, f64)> = [1000usize, 10_000, 100_000]
+        .iter()
+        .map(|&n| (n, 3e-7 * (n as f64).powf(1.3)))
+        .collect();
+    let (a, lo, hi) = paper::fit_exponent(&pts).unwrap();
+    assert!((a - 1.3).abs() < 1e-12 && lo == 1000 && hi == 100_000);
+    assert!(paper::fit_exponent(&pts[..1]).is_none());
+    assert!((paper::fit_slope(&[(1.0, 2.0), (10.0, 0.2)]).unwrap() + 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn dump_reader_takes_columns_by_name_and_names_bad_lines() {
+    let text = "ITEM: TIMESTEP\n10\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS ff ff pp\n0 1\n0 1\n-1 1\n\
+ITEM: ATOMS id radius mass x y vx vy fx fy tqz\n1 0.1 2.0 0.5 0.1 0 0 1e-3 -2e-3 0\n2 0.2 3 0.3 0.4 0 0 0 0 1e-9\n";
+    let a = paper::read_dump(text).unwrap();
+    assert_eq!(a.len(), 2);
+    assert_eq!(
+        (a[1].id, a[1].r, a[1].m, a[1].y, a[1].tq),
+        (2, 0.2, 3.0, 0.4, 1e-9)
+    );
+    assert_eq!(a[0].f, [1e-3, -2e-3]);
+    let bad = text.replace("0.3 0.4", "0.3 oops");
+    assert!(paper::read_dump(&bad).unwrap_err().contains("oops"));
+    assert!(
+        paper::read_dump("ITEM: ATOMS id x y\n")
+            .unwrap_err()
+            .contains("radius")
+    );
+}
+
+#[test]
+fn lammps_deck_uses_the_beds_material_and_walls() {
+    let s = paper::bed_settings(
+        50,
+        granpack::sizes::DistKind::Normal,
+        3,
+        granpack::Model::None,
+    );
+    let (bed, _) = granpack::pipeline::generate(&s, false).unwrap();
+    let deck = paper::lammps_deck(&bed, 1e-8, 1e-17, 0.01, 30.0);
+    for needle in [
+        "units si",
+        "dimension 2",
+        "atom_style sphere",
+        "boundary f f p",
+        "pair_style gran/hooke/history 10000.0 2857.142857142857",
+        "xplane 0.0",
+        "yplane 0.0 NULL",
+        "fix twod all enforce2d",
+        "fix grav all gravity 9.8 vector 0 -1 0",
+        "v_over > 0.5",
+    ] {
+        assert!(deck.contains(needle), "deck lacks {needle:?}:\n{deck}");
+    }
+    let start: Vec<[f64; 2]> = bed.disks.iter().map(|d| [d.x, d.y + 1.0]).collect();
+    let data = paper::lammps_data(&bed, &start, 2.0);
+    assert!(data.contains("50 atoms") && data.contains("Atoms # sphere"));
+    assert_eq!(data.lines().filter(|l| l.ends_with(" 0.0")).count(), 50);
+}
+
+#[test]
+fn dem_column_runs_where_lammps_is_installed() {
+    let Some(lmp) = paper::find_lmp() else {
+        eprintln!("lmp not on PATH: skipped");
+        return;
+    };
+    let dir = tempdir("dem");
+    let s = paper::bed_settings(
+        20,
+        granpack::sizes::DistKind::Normal,
+        1,
+        granpack::Model::None,
+    );
+    let dem = paper::DemSettings {
+        lmp,
+        n: 20,
+        cap_s: 4.0,
+        ke_tol: 1e-8,
+    };
+    let r = paper::run_dem(&s, &dem, &dir).unwrap();
+    assert_eq!(r.n, 20);
+    assert_eq!(r.lost, 0);
+    assert!(r.steps > 0 && r.sim_time_s > 0.0 && r.dt > 0.0);
+    assert!(r.wall_s < 4.0 * 1.5 + 60.0);
+    // Same radii as granpack's bed of the same seed; every grain stays in the box.
+    let (bed, _) = granpack::pipeline::generate(&s, false).unwrap();
+    for (a, b) in r.bed.disks.iter().zip(&bed.disks) {
+        assert_eq!(a.r, b.r);
+        assert!(a.x > 0.0 && a.x < bed.container.width && a.y > 0.0);
+    }
+    assert!(dir.join("in.pour").is_file() && dir.join("dem.log").is_file());
+}
