@@ -211,6 +211,9 @@ pub struct TablesArgs {
     /// CPU-time cap of the DEM run in seconds [default: 300].
     #[arg(long, default_value_t = 300.0)]
     pub dem_cap: f64,
+    /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).
+    #[arg(long)]
+    pub reuse_dem: bool,
     /// Largest bed of the complexity fit [default: 100000; quick 3000].
     #[arg(long)]
     pub max_n: Option<usize>,

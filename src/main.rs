@@ -263,6 +263,7 @@ fn tables(args: &TablesArgs) -> Result<ExitCode> {
                 n: args.dem_n.unwrap_or(ts.n),
                 cap_s: args.dem_cap,
                 ke_tol: 1e-8,
+                reuse: args.reuse_dem,
             });
         }
         (true, None) => ts.dem_skipped = "lmp not found on PATH".into(),

@@ -58,8 +58,10 @@ pub struct TablesSettings {
     pub scaling_n: Vec<usize>,
     /// A scaling point whose predicted time exceeds this (s) is skipped.
     pub scaling_budget_s: f64,
-    /// Repeats per timing (the median is reported).
+    /// Repeats per stage-1 timing (the median is reported).
     pub repeats: usize,
+    /// Repeats per stage-1 + stage-2 timing at up to 3000 disks.
+    pub repeats2: usize,
     /// Normal stiffnesses of Table 3 (N/m).
     pub k_n_sweep: Vec<f64>,
     /// Friction coefficients of Table 3.
@@ -83,7 +85,8 @@ impl TablesSettings {
             seed: 1,
             scaling_n: vec![1000, 3000, 10_000, 30_000, 100_000],
             scaling_budget_s: 120.0,
-            repeats: 3,
+            repeats: 5,
+            repeats2: 3,
             k_n_sweep: vec![1e2, 1e3, 1e4, 1e5, 1e6],
             mu_sweep: vec![0.1, 0.2, 0.3, 30f64.to_radians().tan(), 1.0],
             dem: None,
@@ -96,13 +99,14 @@ impl TablesSettings {
     pub fn quick(out: PathBuf) -> TablesSettings {
         TablesSettings {
             quick: true,
-            n: 300,
-            seeds: 4,
-            scaling_n: vec![300, 1000, 3000],
-            scaling_budget_s: 10.0,
-            repeats: 3,
+            n: 200,
+            seeds: 3,
+            scaling_n: vec![200, 600, 2000],
+            scaling_budget_s: 5.0,
+            repeats: 5,
+            repeats2: 1,
             k_n_sweep: vec![1e2, 1e4, 1e6],
-            mu_sweep: vec![0.3, 1.0],
+            mu_sweep: vec![1.0],
             dem_skipped: "skipped with --quick".into(),
             command: "granpack tables --quick".into(),
             ..TablesSettings::full(out)
@@ -121,6 +125,9 @@ pub struct DemSettings {
     pub cap_s: f64,
     /// Settled when the kinetic energy per disk is below `ke_tol * m g d`.
     pub ke_tol: f64,
+    /// Reuse an earlier run in the work directory if its deck and data are
+    /// identical (the result says so).
+    pub reuse: bool,
 }
 
 /// Finds `lmp` on `PATH`.
@@ -299,17 +306,34 @@ pub fn fit_exponent(points: &[(usize, f64)]) -> Option<(f64, usize, usize)> {
     (sxx > 0.0).then_some((sxy / sxx, lo, hi))
 }
 
-/// Times stage 1 and the full pipeline at every size of `ns`. A stage-2 point
-/// whose time, extrapolated from the previous one with exponent 2.3 (the
-/// reference solver's), would exceed `budget_s` is skipped and says so.
-pub fn scaling(ns: &[usize], seed: u64, repeats: usize, budget_s: f64) -> Vec<ScalingPoint> {
+/// Times stage 1 (median of `repeats1`) and the full pipeline (median of
+/// `repeats2` up to 3000 disks, one run above) at every size of `ns`. A
+/// stage-2 point whose time, extrapolated from the previous one with the
+/// exponent measured between the last two points (2.3, the reference
+/// solver's, before there are two; clamped to [1, 3]), would exceed
+/// `budget_s` is skipped and says so.
+pub fn scaling(
+    ns: &[usize],
+    seed: u64,
+    repeats1: usize,
+    repeats2: usize,
+    budget_s: f64,
+) -> Vec<ScalingPoint> {
     let mut out: Vec<ScalingPoint> = Vec::new();
-    let mut last: Option<(usize, f64)> = None;
+    let mut done: Vec<(usize, f64)> = Vec::new();
     let mut stage2_dead: Option<String> = None;
     for &n in ns {
-        let reps = if n <= 10_000 { repeats } else { 1 };
+        let reps = if n <= 10_000 { repeats1 } else { 1 };
         let s1 = timed_run(&bed_settings(n, DistKind::Normal, seed, Model::None), reps);
-        let predicted = last.map(|(m, t)| t * (n as f64 / m as f64).powf(2.3));
+        let exponent = match done.as_slice() {
+            [.., (n0, t0), (n1, t1)] => {
+                ((t1 / t0).ln() / (*n1 as f64 / *n0 as f64).ln()).clamp(1.0, 3.0)
+            }
+            _ => 2.3,
+        };
+        let predicted = done
+            .last()
+            .map(|&(m, t)| t * (n as f64 / m as f64).powf(exponent));
         let (total, phi, status) = if let Some(why) = &stage2_dead {
             (
                 Err(why.clone()),
@@ -329,12 +353,12 @@ pub fn scaling(ns: &[usize], seed: u64, repeats: usize, budget_s: f64) -> Vec<Sc
         } else {
             let r = timed_run(
                 &bed_settings(n, DistKind::Normal, seed, Model::Frictional),
-                if n <= 3000 { reps } else { 1 },
+                if n <= 3000 { repeats2 } else { 1 },
             );
             let phi = r.bed.as_ref().and_then(|b| b.metrics.packing_fraction);
             match r.t2 {
                 Ok(t2) => {
-                    last = Some((n, r.t1 + t2));
+                    done.push((n, r.t1 + t2));
                     (Ok(r.t1 + t2), phi, r.status)
                 }
                 Err(e) => {
@@ -383,6 +407,11 @@ pub struct DemResult {
     pub mean_overlap_over_r: f64,
     /// Atoms LAMMPS lost (left the box).
     pub lost: usize,
+    /// Free-fall time of the start's height, `sqrt(2 h / g)` (s): a lower
+    /// bound on the simulated time a pour needs.
+    pub fall_time_s: f64,
+    /// Taken from an identical earlier run (`reuse`).
+    pub reused: bool,
     /// The settled bed (model `none`, geometric contacts with their overlaps).
     pub bed: Bed,
 }
@@ -558,6 +587,44 @@ pub fn read_dump(text: &str) -> std::result::Result<Vec<DumpAtom>, String> {
     Ok(out)
 }
 
+/// Runs LAMMPS on `work/in.pour` (log `work/dem.log`), with a wall-clock
+/// backstop of 1.5 x the cap + 60 s (the deck stops itself at the cap).
+fn run_lammps(lmp: &Path, work: &Path, cap_s: f64) -> Result<(std::process::ExitStatus, f64)> {
+    let io = |source| Error::Io {
+        path: lmp.to_path_buf(),
+        source,
+    };
+    let t0 = Instant::now();
+    let mut child = std::process::Command::new(lmp)
+        .current_dir(work)
+        .args([
+            "-in", "in.pour", "-log", "dem.log", "-screen", "none", "-nocite",
+        ])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .map_err(io)?;
+    let hard = std::time::Duration::from_secs_f64(cap_s * 1.5 + 60.0);
+    loop {
+        if let Some(st) = child.try_wait().map_err(io)? {
+            return Ok((st, t0.elapsed().as_secs_f64()));
+        }
+        if t0.elapsed() > hard {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(Error::setting(
+                "lmp",
+                format!(
+                    "LAMMPS ran past {:.0} s and was stopped",
+                    hard.as_secs_f64()
+                ),
+            ));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
 /// Pours the radii of `settings`' stage-1 bed into the same container with
 /// LAMMPS (in a work directory under `work`) and measures the settled bed
 /// with granpack's metrics.
@@ -591,48 +658,39 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
         let p = work.join(name);
         std::fs::write(&p, text).map_err(io(&p))
     };
-    write("dem.data", &lammps_data(&bed, &start, top))?;
-    write("in.pour", &lammps_deck(&bed, dt, ke_ref, t_gate, dem.cap_s))?;
-    let _ = std::fs::remove_file(work.join("dem.dump"));
-    let t0 = Instant::now();
-    let mut child = std::process::Command::new(&dem.lmp)
-        .current_dir(work)
-        .args([
-            "-in", "in.pour", "-log", "dem.log", "-screen", "none", "-nocite",
-        ])
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .map_err(io(&dem.lmp))?;
-    // LAMMPS stops itself at the CPU cap; this is the backstop.
-    let hard = std::time::Duration::from_secs_f64(dem.cap_s * 1.5 + 60.0);
-    let status = loop {
-        if let Some(st) = child.try_wait().map_err(io(&dem.lmp))? {
-            break st;
-        }
-        if t0.elapsed() > hard {
-            let _ = child.kill();
-            let _ = child.wait();
+    let data = lammps_data(&bed, &start, top);
+    let deck = lammps_deck(&bed, dt, ke_ref, t_gate, dem.cap_s);
+    let same =
+        |name: &str, text: &str| std::fs::read_to_string(work.join(name)).is_ok_and(|t| t == text);
+    let earlier_wall = std::fs::read_to_string(work.join("dem.wall"))
+        .ok()
+        .and_then(|t| t.trim().parse::<f64>().ok());
+    let reused = dem.reuse
+        && earlier_wall.is_some()
+        && same("dem.data", &data)
+        && same("in.pour", &deck)
+        && work.join("dem.dump").is_file();
+    let wall_s = if reused {
+        earlier_wall.unwrap_or(f64::NAN)
+    } else {
+        write("dem.data", &data)?;
+        write("in.pour", &deck)?;
+        let _ = std::fs::remove_file(work.join("dem.dump"));
+        let _ = std::fs::remove_file(work.join("dem.wall"));
+        let (status, wall) = run_lammps(&dem.lmp, work, dem.cap_s)?;
+        if !status.success() {
+            let log = std::fs::read_to_string(work.join("dem.log")).unwrap_or_default();
+            let tail = log.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
             return Err(Error::setting(
                 "lmp",
-                format!(
-                    "LAMMPS ran past {:.0} s and was stopped",
-                    hard.as_secs_f64()
-                ),
+                format!("LAMMPS failed ({status}): {tail}"),
             ));
         }
-        std::thread::sleep(std::time::Duration::from_millis(50));
+        write("dem.wall", &format!("{wall:?}\n"))?;
+        wall
     };
-    let wall_s = t0.elapsed().as_secs_f64();
     let log = std::fs::read_to_string(work.join("dem.log")).unwrap_or_default();
     let tail = || log.lines().rev().take(3).collect::<Vec<_>>().join(" | ");
-    if !status.success() {
-        return Err(Error::setting(
-            "lmp",
-            format!("LAMMPS failed ({status}): {}", tail()),
-        ));
-    }
     let end = log
         .lines()
         .find_map(|l| l.strip_prefix("GRANPACK_END "))
@@ -728,6 +786,8 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
             pressed.iter().sum::<f64>() / pressed.len() as f64
         },
         lost: bed.disks.len().saturating_sub(atoms),
+        fall_time_s: (2.0 * top / g).sqrt(),
+        reused,
         bed: settled_bed,
     })
 }
@@ -745,6 +805,11 @@ pub struct Table1 {
     pub dem: std::result::Result<DemResult, String>,
     /// The complexity fit's points.
     pub scaling: Vec<ScalingPoint>,
+}
+
+fn report_bed(t1: &Table1) -> Option<Bed> {
+    t1.granpack.t2.as_ref().ok()?;
+    t1.granpack.bed.clone()
 }
 
 fn phi_of(t: &Timed) -> Cell {
@@ -900,7 +965,7 @@ impl Table1 {
             (
                 "max residual |F| / mg",
                 [
-                    fmt_cell(&dcell(&|r| Some(r.max_residual)), 2),
+                    fmt_cell(&dcell(&|r| Some(r.max_residual)), 2) + unsettled,
                     "n/a (no forces)".into(),
                     fmt_cell(&gcell(gm.and_then(|m| m.max_residual)), 2),
                 ],
@@ -940,26 +1005,48 @@ impl Table1 {
         writeln!(w)?;
         writeln!(w, "Notes:\n")?;
         match &self.dem {
-            Ok(r) => writeln!(
-                w,
-                "- DEM: {} disks (the granpack bed's radii, same seed), loose square lattice start, Hookean contacts with history (same k_n, k_t, mu), granular walls, time step {:.3e} s, {} steps, {:.4} s simulated; {}; final KE/N = {:.2e} m g d (criterion {:e}){}. {dem_note}",
-                r.n,
-                r.dt,
-                r.steps,
-                r.sim_time_s,
-                if r.settled {
-                    "settled"
-                } else {
-                    "stopped at the CPU-time cap"
-                },
-                r.ke_over_mgd,
-                r.ke_tol,
-                if r.lost > 0 {
-                    format!(", {} atoms lost", r.lost)
-                } else {
-                    String::new()
+            Ok(r) => {
+                let rate = r.steps as f64 / r.wall_s.max(1e-9);
+                writeln!(
+                    w,
+                    "- DEM: {} disks (the granpack bed's radii, same seed), loose square-lattice start (pitch 2.04 rmax) in the same container, Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, time step {:.3e} s (1/25 of the lightest pair's contact time), {} steps ({:.0} steps/s), {:.4} s simulated; {}; final KE/N = {:.2e} m g d (criterion {:e}){}.",
+                    r.n,
+                    r.dt,
+                    r.steps,
+                    rate,
+                    r.sim_time_s,
+                    if r.settled {
+                        "settled"
+                    } else {
+                        "stopped at the CPU-time cap, not settled: its packing fraction, overlaps and residual describe grains still falling"
+                    },
+                    r.ke_over_mgd,
+                    r.ke_tol,
+                    if r.lost > 0 {
+                        format!(", {} atoms lost", r.lost)
+                    } else {
+                        String::new()
+                    }
+                )?;
+                if !r.settled {
+                    writeln!(
+                        w,
+                        "- Lower bound for the DEM to settle: the free fall of the start's height alone is {:.3} s simulated = {:.0} steps, i.e. about {:.0} s of wall-clock at the measured rate.",
+                        r.fall_time_s,
+                        r.fall_time_s / r.dt,
+                        r.fall_time_s / r.dt / rate
+                    )?;
                 }
-            )?,
+                if r.reused {
+                    writeln!(
+                        w,
+                        "- The DEM run was reused from an earlier run with identical deck and data (`--reuse-dem`); its time is that run's."
+                    )?;
+                }
+                if !dem_note.is_empty() {
+                    writeln!(w, "- {dem_note}")?;
+                }
+            }
             Err(e) => writeln!(w, "- DEM column not run: {e}.")?,
         }
         if let Err(e) = &self.granpack.t2 {
@@ -1068,6 +1155,32 @@ impl Table2Row {
             .find(|r| r.status.starts_with("error"))
             .map(|r| r.status.clone())
     }
+    /// The runs whose stage 2 converged (the packing-fraction statistics use these only).
+    pub fn converged(&self) -> Vec<RunRecord> {
+        self.relaxed
+            .iter()
+            .filter(|r| r.status == "converged")
+            .cloned()
+            .collect()
+    }
+    /// The stage-2 statuses other than `converged`, with their counts.
+    fn other_statuses(&self) -> String {
+        let mut v: Vec<String> = self
+            .relaxed
+            .iter()
+            .filter(|r| r.status != "converged" && !r.status.starts_with("error"))
+            .map(|r| r.status.clone())
+            .collect();
+        v.sort();
+        let mut out: Vec<String> = Vec::new();
+        let mut k = 0;
+        while k < v.len() {
+            let c = v[k..].iter().take_while(|x| **x == v[k]).count();
+            out.push(format!("{c} {}", v[k]));
+            k += c;
+        }
+        out.join("; ")
+    }
     fn total_time(&self) -> Option<Summary> {
         summary(&self.relaxed, |r| Some(r.time_stage1_s? + r.time_stage2_s?))
     }
@@ -1103,7 +1216,7 @@ pub fn write_table2_md(rows: &[Table2Row], n: usize, w: &mut dyn Write) -> std::
     let seeds = rows.first().map_or(0, |r| r.relaxed.len());
     writeln!(
         w,
-        "**Table 2.** {n} disks, radii on [40, 400] um, {seeds} seeds per distribution (mean +- sd over seeds); time = stage 1 + stage 2 wall-clock per bed, beds run two at a time on 2 cores.\n"
+        "**Table 2.** {n} disks, radii on [40, 400] um, {seeds} seeds per distribution (mean +- sd over seeds; the granpack packing fraction and porosity over the runs whose stage 2 converged); time = stage 1 + stage 2 wall-clock per bed over all runs, beds run two at a time on 2 cores.\n"
     )?;
     writeln!(
         w,
@@ -1118,15 +1231,19 @@ pub fn write_table2_md(rows: &[Table2Row], n: usize, w: &mut dyn Write) -> std::
             .unwrap_or(("", f64::NAN, f64::NAN));
         writeln!(
             w,
-            "| {} | {} | {} | {} | {} | {} | {} / {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} / {}{} | {} | {} |",
             r.dist.name(),
-            pm(&summary(&r.relaxed, |x| x.packing_fraction), 4),
-            pm(&summary(&r.relaxed, |x| x.porosity), 4),
+            pm(&summary(&r.converged(), |x| x.packing_fraction), 4),
+            pm(&summary(&r.converged(), |x| x.porosity), 4),
             pm(&r.total_time(), 3),
             pm(&summary(&r.stage1, |x| x.packing_fraction), 4),
             pm(&summary(&r.stage1, |x| x.time_stage1_s), 4),
             r.failed(),
             r.relaxed.len(),
+            match r.other_statuses() {
+                o if o.is_empty() => String::new(),
+                o => format!(" ({o})"),
+            },
             d.1,
             d.2
         )?;
@@ -1159,8 +1276,8 @@ pub fn write_table2_csv(rows: &[Table2Row], w: &mut dyn Write) -> std::io::Resul
             r.dist.name(),
             r.relaxed.len(),
             r.failed(),
-            ms(summary(&r.relaxed, |x| x.packing_fraction)),
-            ms(summary(&r.relaxed, |x| x.porosity)),
+            ms(summary(&r.converged(), |x| x.packing_fraction)),
+            ms(summary(&r.converged(), |x| x.porosity)),
             ms(r.total_time()),
             ms(summary(&r.stage1, |x| x.packing_fraction)),
             summary(&r.stage1, |x| x.time_stage1_s)
@@ -1337,13 +1454,24 @@ fn svg_figure(
     forces: bool,
 ) -> Result<Figure> {
     let (bed, how) = relaxed_or_stage1(settings)?;
+    svg_of_bed(dir, file, &bed, &how, title, forces)
+}
+
+fn svg_of_bed(
+    dir: &Path,
+    file: &str,
+    bed: &Bed,
+    how: &str,
+    title: &str,
+    forces: bool,
+) -> Result<Figure> {
     let forces = forces && bed.model != Model::None;
     let opt = SvgOptions {
         title: format!("{title} ({how})"),
         forces,
         ..SvgOptions::default()
     };
-    write_atomic(&dir.join(file), |w| crate::io::svg::write(&bed, &opt, w))?;
+    write_atomic(&dir.join(file), |w| crate::io::svg::write(bed, &opt, w))?;
     Ok(Figure {
         file: file.into(),
         caption: format!(
@@ -1366,7 +1494,22 @@ fn svg_figure(
 ///
 /// # Errors
 /// Stage-1 failures or unwritable files.
-pub fn figures(ts: &TablesSettings, t2: &[Table2Row], width: f64) -> Result<Vec<Figure>> {
+/// `table1_bed` (the relaxed Table 1 bed, same settings as Fig. 4a) is drawn
+/// instead of being computed again.
+pub fn figures(
+    ts: &TablesSettings,
+    t2: &[Table2Row],
+    width: f64,
+    table1_bed: Option<&Bed>,
+) -> Result<Vec<Figure>> {
+    let cached = table1_bed.filter(|b| b.model != Model::None).map(|b| {
+        let how = format!(
+            "{} model, {}",
+            b.model.name(),
+            b.metrics.status.as_deref().unwrap_or("?")
+        );
+        (b, how)
+    });
     let dir = ts.out.join("figures");
     let mut out = Vec::new();
     for (k, dist) in [
@@ -1379,13 +1522,12 @@ pub fn figures(ts: &TablesSettings, t2: &[Table2Row], width: f64) -> Result<Vec<
     .enumerate()
     {
         let s = bed_settings(ts.n, dist, ts.seed, Model::Frictional);
-        out.push(svg_figure(
-            &dir,
-            &format!("fig4{}-{}.svg", (b'a' + k as u8) as char, dist.name()),
-            &s,
-            &format!("Fig. 4{}: {} radii", (b'a' + k as u8) as char, dist.name()),
-            false,
-        )?);
+        let file = format!("fig4{}-{}.svg", (b'a' + k as u8) as char, dist.name());
+        let title = format!("Fig. 4{}: {} radii", (b'a' + k as u8) as char, dist.name());
+        out.push(match (&cached, dist) {
+            (Some((b, how)), DistKind::Normal) => svg_of_bed(&dir, &file, b, how, &title, false)?,
+            _ => svg_figure(&dir, &file, &s, &title, false)?,
+        });
     }
     let n6 = 2 * ts.n;
     let mut lam = bed_settings(n6, DistKind::Normal, ts.seed, Model::Frictional);
@@ -1427,17 +1569,15 @@ pub fn figures(ts: &TablesSettings, t2: &[Table2Row], width: f64) -> Result<Vec<
         out.push(svg_figure(&dir, file, &s, name, false)?);
     }
     let s = bed_settings(ts.n, DistKind::Normal, ts.seed, Model::Frictional);
-    out.push(svg_figure(
-        &dir,
-        "force-chains.svg",
-        &s,
-        "Force chains",
-        true,
-    )?);
+    out.push(match &cached {
+        Some((b, how)) => svg_of_bed(&dir, "force-chains.svg", b, how, "Force chains", true)?,
+        None => svg_figure(&dir, "force-chains.svg", &s, "Force chains", true)?,
+    });
     for r in t2 {
         let file = format!("hist-{}.svg", r.dist.name());
-        let (records, what) = if r.relaxed.iter().any(|x| x.packing_fraction.is_some()) {
-            (&r.relaxed, "granpack")
+        let conv = r.converged();
+        let (records, what) = if !conv.is_empty() {
+            (&conv, "granpack, converged runs")
         } else {
             (&r.stage1, "stage 1 only")
         };
@@ -1502,11 +1642,17 @@ pub fn run(ts: &TablesSettings, log: &mut dyn FnMut(&str)) -> Result<Report> {
     );
     let granpack = timed_run(
         &bed_settings(ts.n, DistKind::Normal, ts.seed, Model::Frictional),
-        ts.repeats,
+        ts.repeats2,
     );
     let width = aft.bed.as_ref().map_or(0.014, |b| b.container.width);
     log("table 1: complexity sweep");
-    let scaling_pts = scaling(&ts.scaling_n, ts.seed, ts.repeats, ts.scaling_budget_s);
+    let scaling_pts = scaling(
+        &ts.scaling_n,
+        ts.seed,
+        ts.repeats,
+        ts.repeats2,
+        ts.scaling_budget_s,
+    );
     let dem = match &ts.dem {
         Some(d) => {
             log(&format!(
@@ -1567,7 +1713,8 @@ pub fn run(ts: &TablesSettings, log: &mut dyn FnMut(&str)) -> Result<Report> {
     put("tables/table3.csv", &|w| write_table3_csv(&t3, w))?;
 
     log("figures");
-    let figures = figures(ts, &t2, width)?;
+    let t1_bed = report_bed(&t1);
+    let figures = figures(ts, &t2, width, t1_bed.as_ref())?;
     files.extend(figures.iter().map(|f| format!("figures/{}", f.file)));
 
     let mut report = Report {

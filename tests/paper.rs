@@ -255,6 +255,7 @@ fn dem_column_runs_where_lammps_is_installed() {
         n: 20,
         cap_s: 4.0,
         ke_tol: 1e-8,
+        reuse: false,
     };
     let r = paper::run_dem(&s, &dem, &dir).unwrap();
     assert_eq!(r.n, 20);
