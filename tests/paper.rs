@@ -120,7 +120,7 @@ fn quick_tables_write_every_file_with_plausible_content() {
     let names: Vec<&str> = t2.iter().map(|r| r["distribution"].as_str()).collect();
     assert_eq!(names, ["normal", "bernoulli", "exponential", "uniform"]);
     for r in &t2 {
-        assert_eq!(r["runs"], "4");
+        assert_eq!(r["runs"], "3");
         let phi1 = num(&r["phi_stage1_mean"]).unwrap();
         assert!(phi1 > 0.7 && phi1 < 0.92, "{r:?}");
         if let Some(phi) = num(&r["phi_mean"]) {
