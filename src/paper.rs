@@ -840,9 +840,10 @@ impl Table1 {
                 .collect::<Vec<_>>(),
         );
         let exp = |e: Option<(f64, usize, usize)>| {
-            e.map_or("n/a".to_string(), |(a, lo, hi)| {
-                format!("N^{a:.2} (N = {lo}..{hi})")
-            })
+            e.map_or(
+                "n/a (fewer than 2 sizes within the time budget, see scaling.csv)".to_string(),
+                |(a, lo, hi)| format!("N^{a:.2} (N = {lo}..{hi})"),
+            )
         };
         let d = self.dem.as_ref();
         let dem_time = d.map_or("n/a".into(), |r| {
@@ -1084,6 +1085,13 @@ impl Table1 {
                 c[2]
             )?;
         }
+        writeln!(
+            w,
+            "dem_settled,{},,",
+            self.dem
+                .as_ref()
+                .map_or(String::new(), |r| r.settled.to_string())
+        )?;
         writeln!(
             w,
             "n_disks,{},{},{}",
@@ -1340,8 +1348,22 @@ pub fn table3(n: usize, seed: u64, k_ns: &[f64], mus: &[f64]) -> Vec<Table3Row> 
 }
 
 impl Table3Row {
-    fn metric(&self, f: impl Fn(&Metrics) -> Option<f64>) -> Cell {
+    /// The residual where stage 2 ran, converged or not (it says how far from balance it ended).
+    fn residual(&self) -> Cell {
         if self.result.t2.is_err() {
+            return Err(self.result.status.clone());
+        }
+        self.result
+            .bed
+            .as_ref()
+            .and_then(|b| b.metrics.max_residual)
+            .ok_or_else(|| "n/a".into())
+    }
+
+    /// A stage-2 measure; only for converged rows (an infeasible or
+    /// unfinished solve has no meaningful overlaps), see [`Table3Row::residual`].
+    fn metric(&self, f: impl Fn(&Metrics) -> Option<f64>) -> Cell {
+        if self.result.t2.is_err() || self.result.status != "converged" {
             return Err(self.result.status.clone());
         }
         self.result
@@ -1374,7 +1396,7 @@ pub fn write_table3_md(rows: &[Table3Row], n: usize, w: &mut dyn Write) -> std::
             fmt_cell(&r.metric(|m| m.packing_fraction), 5),
             fmt_cell(&r.metric(|m| m.mean_overlap_over_r), 3),
             fmt_cell(&r.metric(|m| m.max_overlap_over_r), 3),
-            fmt_cell(&r.metric(|m| m.max_residual), 2),
+            fmt_cell(&r.residual(), 2),
             r.result.status,
             fmt_cell(&r.result.t2, 3)
         )?;
@@ -1399,7 +1421,7 @@ pub fn write_table3_csv(rows: &[Table3Row], w: &mut dyn Write) -> std::io::Resul
             csv_cell(&r.metric(|m| m.packing_fraction)),
             csv_cell(&r.metric(|m| m.mean_overlap_over_r)),
             csv_cell(&r.metric(|m| m.max_overlap_over_r)),
-            csv_cell(&r.metric(|m| m.max_residual)),
+            csv_cell(&r.residual()),
             r.result.status.replace(',', ";"),
             csv_cell(&r.result.t2)
         )?;
