@@ -235,7 +235,7 @@ pub struct TablesArgs {
     /// CI-sized run: small beds, few seeds, no DEM unless --dem-n is given.
     #[arg(long)]
     pub quick: bool,
-    /// Seeds per distribution in Table 2 [default: 20; quick 4].
+    /// Seeds per distribution in Table 2 [default: 20; quick 3].
     #[arg(long)]
     pub seeds: Option<usize>,
     /// Skip the LAMMPS DEM column even if `lmp` is on PATH.
@@ -250,7 +250,7 @@ pub struct TablesArgs {
     /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).
     #[arg(long)]
     pub reuse_dem: bool,
-    /// Largest bed of the complexity fit [default: 100000; quick 3000].
+    /// Largest bed of the complexity fit [default: 100000; quick 2000].
     #[arg(long)]
     pub max_n: Option<usize>,
     /// Skip a stage-2 scaling point predicted to take longer than this (s).

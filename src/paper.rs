@@ -1430,15 +1430,15 @@ pub fn write_table3_csv(rows: &[Table3Row], w: &mut dyn Write) -> std::io::Resul
 }
 
 /// Fig. 5 of the draft: distinct equilibria of one stage-1 packing. It needs
-/// `granpack multistart`, which is not built yet; this hook says so instead
-/// of drawing something else under the figure's name.
+/// [`crate::multistart::run`] on the bonded model, not wired in yet; this
+/// hook says so instead of drawing something else under the figure's name.
 ///
 /// # Errors
-/// Always, until `multistart` exists.
+/// Always, until it is wired to `multistart`.
 pub fn figure5_distinct_equilibria(_settings: &GenerateSettings) -> Result<Vec<Bed>> {
     Err(Error::setting(
         "figure 5",
-        "needs `granpack multistart` (distinct equilibria of one packing), not built yet",
+        "needs the distinct equilibria of `granpack multistart`, not wired into `tables` yet",
     ))
 }
 
@@ -1850,7 +1850,7 @@ pub fn write_readme(ts: &TablesSettings, r: &Report, w: &mut dyn Write) -> std::
     }
     writeln!(
         w,
-        "- Fig. 5 of the draft (distinct equilibria of one packing) is **not drawn**: it needs `granpack multistart`, which is not built yet (hook: `granpack::paper::figure5_distinct_equilibria`)."
+        "- Fig. 5 of the draft (distinct equilibria of one packing) is **not drawn** by `tables`: it needs the distinct equilibria of `granpack multistart` (bonded model, the draft's eq. (1)), which is not wired into `tables` yet (hook: `granpack::paper::figure5_distinct_equilibria`). Meanwhile: `granpack generate --model none --out s1.json` then `granpack multistart s1.json`."
     )?;
     writeln!(w, "\n## Files\n")?;
     for f in &r.files {
