@@ -19,6 +19,7 @@ pub mod grid;
 pub mod io;
 pub mod metrics;
 pub mod multistart;
+pub mod paper;
 pub mod pipeline;
 pub mod sizes;
 pub mod units;
