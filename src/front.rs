@@ -156,6 +156,9 @@ pub struct Packing {
     /// The final front between the side walls, left to right: disks, and the
     /// bottom while part of it is still uncovered.
     pub front: Vec<Support>,
+    /// Disks put at the fallback (lowest overlap-free) position because no
+    /// pocket could hold them under the gravity rules; counted in `fallbacks`.
+    pub fallback: Vec<bool>,
     /// Disks resting in a valley of the front (supports steeper than repose,
     /// but no lower pocket to roll into).
     pub valley: Vec<bool>,
@@ -193,6 +196,8 @@ struct Candidate {
     right: u32,
     /// Held in a local minimum of the front although its supports are steeper than repose.
     valley: bool,
+    /// Put here by the fallback: no pocket holds it under the gravity rules.
+    fallback: bool,
 }
 
 /// Why a candidate was not taken.
@@ -225,6 +230,7 @@ struct Front {
     /// Scratch: entities overlapped by the current candidate.
     hits: Vec<u32>,
     valley: Vec<bool>,
+    fallback: Vec<bool>,
     stats: PackStats,
 }
 
@@ -246,6 +252,7 @@ impl Front {
             rmax,
             hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
+            fallback: Vec::with_capacity(capacity),
             stats: PackStats::default(),
         };
         f.next[LEFT as usize] = BOTTOM;
@@ -368,6 +375,7 @@ impl Front {
                     left: a,
                     right: b,
                     valley: false,
+                    fallback: false,
                 });
             }
             // Walk outward from the pocket, alternating sides, to the nearest hit on the front.
@@ -501,6 +509,7 @@ impl Front {
         };
         self.supports.push([sup(c.left), sup(c.right)]);
         self.valley.push(c.valley);
+        self.fallback.push(c.fallback);
         self.stats.valley_rests += c.valley as usize;
         self.grid.insert(k, c.x, c.y, r);
         e
@@ -604,7 +613,10 @@ pub fn pack(
                     (Some(c), _) => c,
                     (None, Some(c)) => {
                         fallbacks += 1;
-                        c
+                        Candidate {
+                            fallback: true,
+                            ..c
+                        }
                     }
                     (None, None) if settings.height.is_some() => break 'disks,
                     (None, None) => {
@@ -678,7 +690,13 @@ pub fn pack(
                     (Some(p), _) => p,
                     (None, Some(c)) => {
                         fallbacks += 1;
-                        (c, if dir > 0 { c.right } else { c.left })
+                        (
+                            Candidate {
+                                fallback: true,
+                                ..c
+                            },
+                            if dir > 0 { c.right } else { c.left },
+                        )
                     }
                     (None, None) if settings.height.is_some() => break 'disks,
                     (None, None) => {
@@ -722,6 +740,7 @@ pub fn pack(
         supports: f.supports,
         fallbacks,
         valley: f.valley,
+        fallback: f.fallback,
         stats: f.stats,
     })
 }
@@ -787,7 +806,11 @@ impl Packing {
                 }
             }
             let [a, b] = self.supports[k];
-            if a == Support::Wall(Wall::Bottom) || b == Support::Wall(Wall::Bottom) {
+            // The gravity rules hold for every disk but the reported fallbacks.
+            if a == Support::Wall(Wall::Bottom)
+                || b == Support::Wall(Wall::Bottom)
+                || self.fallback[k]
+            {
                 continue;
             }
             let xs = |s: Support, wall: f64| {

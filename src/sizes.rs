@@ -135,6 +135,10 @@ pub fn parse_size_file(bytes: &[u8], path: &Path) -> Result<SizeFile> {
             .map(str::trim)
             .filter(|c| !c.is_empty())
             .collect();
+        // A line of separators only (found by fuzzing: "\n\n;") holds nothing.
+        if cells.is_empty() {
+            continue;
+        }
         rows.push((k + 1, cells));
     }
     // A header: first row whose first cell does not start like a number.

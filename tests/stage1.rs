@@ -312,3 +312,59 @@ fn extreme_but_valid_beds_are_packed_with_the_invariants_holding() {
         assert!(report.violations.is_empty(), "{name}: {}", report.summary());
     }
 }
+
+/// The fuzz target's decoding of bytes into a stage-1 run (tests/fuzz/fuzz_targets/stage1.rs).
+fn fuzz_stage1(data: &[u8]) {
+    let repose = [30.0, 90.0, 0.0, 45.0][(data[0] % 4) as usize];
+    let radii: Vec<f64> = data[4..]
+        .chunks_exact(2)
+        .take(600)
+        .map(|c| 1e-5 * 1000f64.powf(u16::from_le_bytes([c[0], c[1]]) as f64 / 65535.0))
+        .collect();
+    let rmax = radii.iter().copied().fold(0.0, f64::max);
+    let rmin = radii.iter().copied().fold(f64::INFINITY, f64::min);
+    let width = 2.0 * rmax * (1.0 + 39.0 * data[2] as f64 / 255.0);
+    let settings = granpack::front::PackingSettings {
+        repose_deg: repose,
+        order: if data[1] & 1 == 1 {
+            Order::Sweep
+        } else {
+            Order::Lowest
+        },
+        ..Default::default()
+    };
+    let p = granpack::front::pack(
+        width,
+        rmax,
+        granpack::front::Radii::List(&radii),
+        &settings,
+        0.5 * (rmin + rmax),
+    )
+    .unwrap();
+    assert_eq!(p.xy.len(), radii.len());
+    p.check_invariants(repose).unwrap();
+}
+
+#[test]
+fn fuzz_crash_repose_zero_fallback_disks_are_flagged_not_checked_against_the_gravity_rules() {
+    // Found by cargo fuzz (stage1): at repose 0 no pocket held disk 13, which went
+    // to the fallback position; the checker treated it as an ordinary disk.
+    let data = [
+        58, 0, 0, 0, 25, 0, 0, 0, 0, 0, 0, 0, 0, 0, 151, 151, 151, 151, 151, 151, 151, 151, 151,
+        151, 151, 151, 117, 117, 117, 117, 151, 151, 151, 151, 151, 151, 255, 0, 0, 0, 0, 0, 0,
+        122, 6, 34, 35, 69, 151, 0, 0, 0, 0, 8, 0, 0, 0, 0, 0, 0, 151, 151, 188, 151, 151, 151, 0,
+        0, 14, 0, 0, 4, 249, 0, 0, 0, 138, 138, 138, 138, 138, 138, 138, 138, 138, 1, 249,
+    ];
+    fuzz_stage1(&data);
+}
+
+#[test]
+fn fuzz_crash_a_line_of_separators_is_not_a_size() {
+    // Found by cargo fuzz (size_file): "\n\n;" indexed the first cell of an empty row.
+    let e = granpack::sizes::parse_size_file(b"\n\n;", std::path::Path::new("f.csv")).unwrap_err();
+    assert!(e.to_string().contains("no sizes"), "{e}");
+    let ok =
+        granpack::sizes::parse_size_file(b"; \n1e-4\n,,\n2e-4\n", std::path::Path::new("f.csv"))
+            .unwrap();
+    assert_eq!(ok, granpack::sizes::SizeFile::Radii(vec![1e-4, 2e-4]));
+}
