@@ -3,12 +3,45 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+/// Runs granpack in `dir`; a run that takes longer than two minutes is
+/// killed and fails the test (no case may hang).
 fn granpack(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_granpack"))
+    use std::io::Read;
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_granpack"))
         .current_dir(dir)
         .args(args)
-        .output()
-        .unwrap()
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drain = |mut r: Box<dyn Read + Send>| {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            r.read_to_end(&mut buf).unwrap();
+            buf
+        })
+    };
+    let (out, err) = (
+        drain(Box::new(child.stdout.take().unwrap())),
+        drain(Box::new(child.stderr.take().unwrap())),
+    );
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        if std::time::Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("granpack {args:?} did not finish within 120 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
+    Output {
+        status,
+        stdout: out.join().unwrap(),
+        stderr: err.join().unwrap(),
+    }
 }
 
 fn tempdir(name: &str) -> PathBuf {
@@ -27,6 +60,10 @@ fn bad_input_exits_2_with_one_line_and_writes_nothing() {
     std::fs::write(dir.join("sieve.csv"), "0.2mm,10\n0.4mm,5\n").unwrap();
     std::fs::write(dir.join("notjson.json"), "hello").unwrap();
     std::fs::write(dir.join("binary.txt"), [0u8, 159, 146, 150]).unwrap();
+    std::fs::write(dir.join("truncated.csv"), "0.2mm,0\n0.4mm\n0.8mm,100\n").unwrap();
+    std::fs::write(dir.join("word.txt"), "1e-4\nabc\n").unwrap();
+    std::fs::write(dir.join("over.csv"), "0.2mm,0\n0.4mm,50\n0.8mm,120\n").unwrap();
+    std::fs::write(dir.join("outside.txt"), "1e-4\n2e-4\n").unwrap();
     let cases: &[(&[&str], &str)] = &[
         (&["--rmin", "40uu"], "--rmin"),
         (&["--rmin", "1e400"], "--rmin"),
@@ -53,6 +90,13 @@ fn bad_input_exits_2_with_one_line_and_writes_nothing() {
         (&["--dist", "file:cols.txt"], "cols.txt line 1"),
         (&["--dist", "file:sieve.csv"], "sieve.csv line"),
         (&["--dist", "file:binary.txt"], "binary.txt"),
+        (&["--dist", "file:truncated.csv"], "truncated.csv line 2"),
+        (&["--dist", "file:word.txt"], "word.txt line 2"),
+        (&["--dist", "file:over.csv"], "over.csv line 3"),
+        (
+            &["--dist", "file:outside.txt", "--rmin", "150um"],
+            "outside [rmin, rmax]",
+        ),
         (&["--from", "notjson.json"], "notjson.json"),
         (&["--out", "no/such/dir/bed.json"], "no/such/dir/bed.json"),
         (&["--out", "bed.xyz"], "bed.xyz"),
