@@ -858,13 +858,16 @@ impl Packing {
             .map(|(k, s)| match s {
                 Support::Disk(i) => self.xy[*i],
                 _ => {
-                    let x = |s: Option<&Support>| match s {
+                    // The uncovered floor lies between its neighbours; a missing
+                    // neighbour is the side wall (found by fuzzing: taking the
+                    // middle of the box there drew a crossing that is not one).
+                    let x = |s: Option<&Support>, wall: f64| match s {
                         Some(Support::Disk(i)) => self.xy[*i][0],
-                        _ => 0.5 * self.width,
+                        _ => wall,
                     };
                     [
-                        0.5 * (x(k.checked_sub(1).and_then(|p| self.front.get(p)))
-                            + x(self.front.get(k + 1))),
+                        0.5 * (x(k.checked_sub(1).and_then(|p| self.front.get(p)), 0.0)
+                            + x(self.front.get(k + 1), self.width)),
                         0.0,
                     ]
                 }

@@ -368,3 +368,15 @@ fn fuzz_crash_a_line_of_separators_is_not_a_size() {
             .unwrap();
     assert_eq!(ok, granpack::sizes::SizeFile::Radii(vec![1e-4, 2e-4]));
 }
+
+#[test]
+fn fuzz_crash_front_polyline_with_repose_zero() {
+    // Found by cargo fuzz (stage1): "the front crosses itself (segments 1 and 3)".
+    let data = [
+        58, 0, 0, 0, 0, 0, 0, 0, 0, 0, 151, 151, 151, 151, 151, 151, 151, 151, 151, 100, 104, 104,
+        104, 104, 104, 104, 104, 0, 0, 0, 0, 0, 0, 0, 156, 156, 156, 156, 156, 156, 156, 156, 156,
+        156, 156, 156, 156, 156, 156, 156, 156, 156, 156, 156, 156, 0, 0, 0, 8, 0, 0, 0, 0, 0, 0,
+        151, 151, 188, 151, 151, 0, 14, 0, 151, 0, 0, 4, 249, 0, 0, 0, 1, 249,
+    ];
+    fuzz_stage1(&data);
+}
