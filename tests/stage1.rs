@@ -298,7 +298,14 @@ fn extreme_but_valid_beds_are_packed_with_the_invariants_holding() {
         cases.push(("radius ratio 1000:1", s));
     }
     for (name, s) in cases {
-        let p = stage1_packing(&s).unwrap_or_else(|e| panic!("{name}: {e}"));
+        // Bounded: a case that does not finish within a minute fails (none may hang).
+        let (tx, rx) = std::sync::mpsc::channel();
+        let s2 = s.clone();
+        std::thread::spawn(move || tx.send(stage1_packing(&s2)).unwrap());
+        let p = rx
+            .recv_timeout(std::time::Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("{name}: stage 1 did not finish within 60 s"))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(p.xy.len(), s.packing.n.unwrap(), "{name}");
         p.check_invariants(30.0)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
