@@ -56,16 +56,7 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
         _ => {
             let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
             let out = newton::minimise(&e, vec![0.0; 2 * n], &ns);
-            let d = json!({
-                "symbolic_analyses": out.symbolic_analyses,
-                "factorisations": out.factorisations,
-                "gauss_newton_steps": out.gauss_newton_steps,
-                "capped_steps": out.capped_steps,
-                "backtracks": out.backtracks,
-                "regularisation_over_k_n": ns.reg,
-                "final_shift_over_k_n": out.final_shift_over_k,
-                "failure": out.failure,
-            });
+            let d = serde_json::Value::Object(out.diagnostics(&ns));
             (out.u, out.status, out.iterations, d)
         }
     };

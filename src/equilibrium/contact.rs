@@ -74,17 +74,9 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let e = Energy::contact(bed);
     let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
     let out = newton::minimise(&e, vec![0.0; 2 * bed.disks.len()], &ns);
-    let diag = json!({
-        "symbolic_analyses": out.symbolic_analyses,
-        "factorisations": out.factorisations,
-        "gauss_newton_steps": out.gauss_newton_steps,
-        "capped_steps": out.capped_steps,
-        "backtracks": out.backtracks,
-        "regularisation_over_k_n": ns.reg,
-        "final_shift_over_k_n": out.final_shift_over_k,
-        "step_cap_m": ns.step_cap,
-        "failure": out.failure,
-    });
+    let mut diag = out.diagnostics(&ns);
+    diag.insert("step_cap_m".into(), json!(ns.step_cap));
+    let diag = serde_json::Value::Object(diag);
     finish(
         bed,
         &e,

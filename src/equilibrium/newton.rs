@@ -119,6 +119,27 @@ pub fn max_move(d: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+impl NewtonOutcome {
+    /// The solve's counters and shifts as a diagnostics object (shared by the
+    /// contact and bonded models).
+    pub fn diagnostics(&self, s: &NewtonSettings) -> serde_json::Map<String, serde_json::Value> {
+        let d = serde_json::json!({
+            "symbolic_analyses": self.symbolic_analyses,
+            "factorisations": self.factorisations,
+            "gauss_newton_steps": self.gauss_newton_steps,
+            "capped_steps": self.capped_steps,
+            "backtracks": self.backtracks,
+            "regularisation_over_k_n": s.reg,
+            "final_shift_over_k_n": self.final_shift_over_k,
+            "failure": self.failure,
+        });
+        match d {
+            serde_json::Value::Object(m) => m,
+            _ => unreachable!("a json object literal"),
+        }
+    }
+}
+
 /// Minimises `e` from `u0` with damped, regularised Newton steps.
 pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
     let n = u0.len();
