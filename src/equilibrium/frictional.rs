@@ -72,9 +72,11 @@
 
 mod admm;
 mod factor;
+mod ipm;
 mod network;
 mod problem;
 mod qp;
+mod tree;
 
 #[cfg(test)]
 mod tests;
@@ -104,6 +106,12 @@ const NEAR_GAP: f64 = 1e-3;
 const NONASSOCIATED_BELOW: f64 = 1e-6;
 /// Largest [`force_overlap_mismatch`] accepted as converged (verify allows 1).
 const MISMATCH_TOL: f64 = 0.05;
+/// Relative accuracy of the interior-point solve (the polish makes it exact).
+const IPM_EPS: f64 = 1e-9;
+/// Cap on interior-point iterations before ADMM takes over.
+const IPM_MAX_ITER: usize = 80;
+/// Cap on force/position rounds of the support-tree route.
+const MAX_TREE_ROUNDS: usize = 30;
 /// Cap on re-linearisations.
 const MAX_OUTER: usize = 200;
 /// Default cap on inner (ADMM) iterations over the whole solve.
@@ -128,7 +136,18 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
         ));
     }
     bed.validate()?;
-    Ok(Solve::new(bed, settings, solver).run())
+    // The support-tree route first; the re-linearisation with near pairs
+    // where it does not apply or does not converge.
+    Ok(match Solve::new(bed, settings, solver).run_tree() {
+        Ok(eq) => eq,
+        Err(why) => {
+            let mut eq = Solve::new(bed, settings, solver).run();
+            if let Some(obj) = eq.diagnostics.as_object_mut() {
+                obj.insert("support_tree_declined".into(), json!(why));
+            }
+            eq
+        }
+    })
 }
 
 /// State of one solve.
@@ -156,6 +175,9 @@ struct Solve<'a> {
     length: f64,
     iterations: usize,
     log: Vec<serde_json::Value>,
+    /// The support-tree route: the program without gap or history terms
+    /// (forces only), positions from the overlaps.
+    pure_forces: bool,
 }
 
 /// One linearised step's outcome.
@@ -194,6 +216,7 @@ impl<'a> Solve<'a> {
             length: weight / bed.material.k_n,
             iterations: 0,
             log: Vec::new(),
+            pure_forces: false,
         }
     }
 
@@ -205,8 +228,12 @@ impl<'a> Solve<'a> {
         let op = network::Operator::new(bed.disks.len(), &self.links, &geom);
         let mut a = Vec::with_capacity(2 * self.links.len());
         for (c, ov) in geom.overlap.iter().enumerate() {
-            a.push(-ov / self.length);
-            a.push(-(self.force[c][1] / mat.k_t) / self.length);
+            if self.pure_forces {
+                a.extend([0.0, 0.0]);
+            } else {
+                a.push(-ov / self.length);
+                a.push(-(self.force[c][1] / mat.k_t) / self.length);
+            }
         }
         let g = effective_g(bed);
         let mut b = Vec::with_capacity(3 * bed.disks.len());
@@ -323,6 +350,121 @@ impl<'a> Solve<'a> {
         self.assemble(status, energy, diag)
     }
 
+    /// The support-tree route. Stage 1 made every contact the support of
+    /// one disk, so forces fix positions: the forces are the convex
+    /// program's (least complementary energy within the cones, balanced in
+    /// the current geometry, no gap or history terms), the positions those
+    /// at which every contact overlaps by `f_n / k_n` ([`tree`]). Re-solving
+    /// in the new geometry changes the forces by about (displacement / r)
+    /// times themselves, so the alternation converges in a few rounds, each
+    /// a warm-started polish. `Err` (with the reason) when the route does
+    /// not apply or does not converge: the caller then runs the
+    /// re-linearisation with near pairs.
+    fn run_tree(mut self) -> std::result::Result<Equilibrium, String> {
+        let start = Instant::now();
+        let n = self.bed.disks.len();
+        if n == 0 {
+            return Err("empty bed".into());
+        }
+        self.links.retain(|l| !l.potential);
+        self.force = vec![[0.0; 2]; self.links.len()];
+        self.pure_forces = true;
+        let tree = tree::SupportTree::new(self.bed, &self.links)
+            .ok_or("some disk's supports do not fix its position")?;
+        let mut history = Vec::new();
+        let mut overlap = vec![0.0; self.links.len()];
+        let mut status = Status::MaxIterations;
+        let mut residual = f64::INFINITY;
+        let mut rounds = 0;
+        while rounds < MAX_TREE_ROUNDS {
+            rounds += 1;
+            let t0 = Instant::now();
+            let p = self.linearise();
+            let step = if self.solver == SolverKind::Qp {
+                self.step_qp(&p)
+            } else {
+                let first = if self.classes.is_none() {
+                    self.step_ipm(&p)
+                } else {
+                    None
+                };
+                match first {
+                    Some(s) => s,
+                    None => self.step_admm(&p),
+                }
+            };
+            let pol = match step {
+                Step::Solved(pol) => pol,
+                Step::Infeasible(_) => {
+                    // On its supports alone; near pairs (in the full route)
+                    // may still hold it, and that route certifies.
+                    return Err("cannot stand on the stage-1 supports alone".into());
+                }
+                Step::Failed(_, why) => return Err(why),
+            };
+            for (c, fc) in self.force.iter_mut().enumerate() {
+                *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
+                overlap[c] = fc[0].max(0.0) / self.bed.material.k_n;
+            }
+            self.classes = Some(pol.classes);
+            if let Err(k) = tree.place(self.bed, &overlap, &mut self.u) {
+                return Err(format!("disk {k} cannot be placed on its supports"));
+            }
+            let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
+            residual = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
+            history.push(residual);
+            if let Some(e) = self.log.last_mut() {
+                e["round_s"] = json!(t0.elapsed().as_secs_f64());
+            }
+            if residual <= self.tol {
+                status = Status::Converged;
+                break;
+            }
+        }
+        // Pairs that are not supports must not overlap.
+        let pair_set: HashSet<(usize, usize)> = self
+            .links
+            .iter()
+            .filter_map(|l| match l.other {
+                Other::Disk(j) => Some((l.i, j)),
+                Other::Wall(_) => None,
+            })
+            .collect();
+        let wall_set: HashSet<(usize, Wall)> = self
+            .links
+            .iter()
+            .filter_map(|l| match l.other {
+                Other::Wall(w) => Some((l.i, w)),
+                Other::Disk(_) => None,
+            })
+            .collect();
+        let closed = network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set);
+        if !closed.is_empty() {
+            return Err(format!(
+                "{} pairs that are not supports overlap",
+                closed.len()
+            ));
+        }
+        if status != Status::Converged {
+            return Err(format!("residual {residual:.2e} after {rounds} rounds"));
+        }
+        // Rotations are not part of this route: the forces are statically
+        // admissible, the tangential springs' history is not modelled.
+        self.theta.iter_mut().for_each(|t| *t = 0.0);
+        let diag = json!({
+            "route": "support-tree",
+            "rounds": rounds,
+            "residual_history": history,
+            "steps": self.log,
+            "n_links": self.links.len(),
+            "factor_nnz": self.stiff.as_ref().map(|s| s.factor_nnz()),
+            "factorisations": self.stiff.as_ref().map(|s| s.factorisations),
+            "time_s": start.elapsed().as_secs_f64(),
+        });
+        let energy = self.energy();
+        Ok(self.assemble(status, energy, diag))
+    }
+
     /// Elastic energy stored in the contacts (J).
     fn energy(&self) -> f64 {
         let m = &self.bed.material;
@@ -384,7 +526,7 @@ impl<'a> Solve<'a> {
         let classes = self.classes.clone()?;
         let t0 = Instant::now();
         let tol = self.tol;
-        if self.last_residual <= NONASSOCIATED_BELOW {
+        if !self.pure_forces && self.last_residual <= NONASSOCIATED_BELOW {
             if self.unsym.is_none() {
                 match Unsymmetric::new(&p.op) {
                     Ok(u) => self.unsym = Some(u),
@@ -488,6 +630,60 @@ impl<'a> Solve<'a> {
                 )
             }
         }
+    }
+
+    /// The interior-point solve ([`ipm`]) and the exact polish from its
+    /// classes. `None` when it does not converge (then ADMM, with its
+    /// infeasibility certificate, takes over) or `mu = 0` (no interior).
+    fn step_ipm(&mut self, p: &Problem) -> Option<Step> {
+        if p.mu <= 0.0 {
+            return None;
+        }
+        let t0 = Instant::now();
+        let tol = self.tol;
+        let stiff = match self.stiffness(p) {
+            Ok(s) => s,
+            Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
+        };
+        let sol = match ipm::solve(p, stiff, IPM_EPS, IPM_MAX_ITER) {
+            Ok(s) => s,
+            Err(e) => {
+                // Near the solution the reduced matrix can lose definiteness
+                // along a mechanism; ADMM takes over.
+                self.log.push(json!({ "ipm_failed": e }));
+                return None;
+            }
+        };
+        let t_ipm = t0.elapsed().as_secs_f64();
+        if !sol.converged {
+            self.iterations += sol.iterations;
+            self.log.push(
+                json!({ "ipm_iterations": sol.iterations, "ipm_converged": false, "ipm_s": t_ipm }),
+            );
+            return None;
+        }
+        let pol = match problem::polish(p, stiff, sol.classes, 10, 1e-3 * tol, true) {
+            Ok(pol) => pol,
+            Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
+        };
+        self.iterations += sol.iterations + pol.rounds;
+        self.log.push(json!({
+            "ipm_iterations": sol.iterations,
+            "ipm_s": t_ipm,
+            "polish_rounds": pol.rounds,
+            "converged": pol.converged,
+            "s": t0.elapsed().as_secs_f64(),
+            "linear_residual": pol.residual,
+        }));
+        if !pol.converged {
+            // Degenerate contacts (on a cone's edge) can defeat the polish
+            // from these classes; ADMM started at these forces settles them.
+            let mut state = AdmmState::cold(p.n_contacts());
+            state.z.copy_from_slice(&sol.f);
+            self.admm = Some(state);
+            return None;
+        }
+        Some(Step::Solved(pol))
     }
 
     /// Warm-started polish from the previous classes; ADMM (warm-started)

@@ -87,6 +87,10 @@ pub(crate) struct Stiffness {
     par: Par,
     /// Numeric factorisations done.
     pub factorisations: usize,
+    /// Replace pivots below `1e-12` of the largest diagonal by `1e-8` of it
+    /// (interior-point matrices lose definiteness along mechanisms near the
+    /// solution; the iteration absorbs the perturbation).
+    pub dynamic_regularization: bool,
 }
 
 impl Stiffness {
@@ -139,12 +143,91 @@ impl Stiffness {
             shift: 0.0,
             par,
             factorisations: 0,
+            dynamic_regularization: false,
         })
     }
 
     /// Non-zeros of the factor.
     pub fn factor_nnz(&self) -> usize {
         self.l_values.len()
+    }
+
+    /// Assembles `sum_c k_n,c b_n b_n^T + k_t,c b_t b_t^T + shift I` (per
+    /// contact a normal and a tangential spring) and factors it.
+    pub fn factor_springs(
+        &mut self,
+        op: &Operator,
+        springs: &[[f64; 2]],
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        let blocks: Vec<[f64; 3]> = springs.iter().map(|k| [k[0], 0.0, k[1]]).collect();
+        self.factor_blocks(op, &blocks, rel_shift)
+    }
+
+    /// Assembles `sum_c [b_n b_t] M_c [b_n b_t]^T + shift I` for symmetric
+    /// 2 x 2 contact blocks `M_c = [[m_nn, m_nt], [m_nt, m_tt]]` (given as
+    /// `[m_nn, m_nt, m_tt]`) and factors it.
+    pub fn factor_blocks(
+        &mut self,
+        op: &Operator,
+        blocks: &[[f64; 3]],
+        rel_shift: f64,
+    ) -> Result<(), String> {
+        let n = self.n;
+        self.vals.clear();
+        self.vals.resize(n, 0.0);
+        let mut diag = vec![0.0; n];
+        for (c, k) in blocks.iter().enumerate() {
+            let (m, dof, bn, bt) = op.local(c);
+            for a in 0..m {
+                for b in 0..m {
+                    if dof[a] >= dof[b] {
+                        let v = k[0] * bn[a] * bn[b]
+                            + k[1] * (bn[a] * bt[b] + bt[a] * bn[b])
+                            + k[2] * bt[a] * bt[b];
+                        self.vals.push(v);
+                        if a == b {
+                            diag[dof[a]] += v;
+                        }
+                    }
+                }
+            }
+        }
+        self.finish(&diag, rel_shift)
+    }
+
+    /// Sets the diagonal shift (a disk with no stiffness at all gets a unit
+    /// pivot) and factors the assembled values.
+    fn finish(&mut self, diag: &[f64], rel_shift: f64) -> Result<(), String> {
+        let n = self.n;
+        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
+        self.shift = rel_shift * dmax;
+        for (v, d) in self.vals[..n].iter_mut().zip(diag) {
+            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
+        }
+        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
+            .map_err(|e| format!("stiffness values: {e:?}"))?;
+        let regularization = if self.dynamic_regularization {
+            LltRegularization {
+                dynamic_regularization_delta: 1e-8 * dmax,
+                dynamic_regularization_epsilon: 1e-12 * dmax,
+            }
+        } else {
+            LltRegularization::default()
+        };
+        self.symbolic
+            .factorize_numeric_llt(
+                &mut self.l_values,
+                a.as_ref(),
+                Side::Lower,
+                regularization,
+                self.par,
+                MemStack::new(&mut self.factor_mem),
+                Default::default(),
+            )
+            .map_err(|e| format!("numeric factorisation: {e:?}"))?;
+        self.factorisations += 1;
+        Ok(())
     }
 
     /// Assembles `K(classes) + shift I` in the pattern's order and factors it.
@@ -199,27 +282,7 @@ impl Stiffness {
                 }
             }
         }
-        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-        self.shift = rel_shift * dmax;
-        for (v, d) in self.vals[..n].iter_mut().zip(&diag) {
-            // A disk whose every contact is open still gets a pivot.
-            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
-        }
-        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
-            .map_err(|e| format!("stiffness values: {e:?}"))?;
-        self.symbolic
-            .factorize_numeric_llt(
-                &mut self.l_values,
-                a.as_ref(),
-                Side::Lower,
-                LltRegularization::default(),
-                self.par,
-                MemStack::new(&mut self.factor_mem),
-                Default::default(),
-            )
-            .map_err(|e| format!("numeric factorisation: {e:?}"))?;
-        self.factorisations += 1;
-        Ok(())
+        self.finish(&diag, rel_shift)
     }
 
     /// Solves `(K + shift I) x = rhs` in place with the last factorisation.

@@ -12,7 +12,7 @@ use crate::container::{Container, Wall};
 use crate::grid::Grid;
 
 /// What a contact joins its disk `i` to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub(crate) enum Other {
     /// A later disk `j` (normal from `i` to `j`).
     Disk(usize),
