@@ -121,7 +121,7 @@ use std::collections::BinaryHeap;
 
 use crate::bed::Support;
 use crate::container::Wall;
-use crate::grid::{DiskGrid, Grid};
+use crate::grid::{Grid, SlotGrid};
 
 /// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
 const LEFT: u32 = 0;
@@ -217,18 +217,21 @@ pub enum Radii<'a> {
 }
 
 /// Front state: a doubly linked list of entities over the container.
+///
+/// Positions and radii are indexed by entity id: the walls' entries come
+/// first, at infinity with radius 0, so that they overlap nothing (the grid's
+/// free slots hold the left wall's id) and are cut off when packing ends.
 struct Front {
     width: f64,
     tan_repose: f64,
     xy: Vec<[f64; 2]>,
     r: Vec<f64>,
-    supports: Vec<[Support; 2]>,
+    /// The two supports of each disk as entity ids (8 bytes, not the 32 of `[Support; 2]`).
+    supports: Vec<[u32; 2]>,
     next: Vec<u32>,
     prev: Vec<u32>,
-    grid: DiskGrid,
+    grid: SlotGrid,
     rmax: f64,
-    /// Scratch: entities overlapped by the current candidate.
-    hits: Vec<u32>,
     valley: Vec<bool>,
     fallback: Vec<bool>,
     stats: PackStats,
@@ -243,18 +246,23 @@ impl Front {
             } else {
                 repose_deg.to_radians().tan()
             },
-            xy: Vec::with_capacity(capacity),
-            r: Vec::with_capacity(capacity),
+            xy: Vec::with_capacity(capacity + FIRST_DISK as usize),
+            r: Vec::with_capacity(capacity + FIRST_DISK as usize),
             supports: Vec::with_capacity(capacity),
-            next: vec![NONE; 3],
-            prev: vec![NONE; 3],
-            grid: DiskGrid::new(width, 2.0 * rmax),
+            next: Vec::with_capacity(capacity + FIRST_DISK as usize),
+            prev: Vec::with_capacity(capacity + FIRST_DISK as usize),
+            grid: SlotGrid::new(width, 2.0 * rmax),
             rmax,
-            hits: Vec::new(),
             valley: Vec::with_capacity(capacity),
             fallback: Vec::with_capacity(capacity),
             stats: PackStats::default(),
         };
+        for _ in 0..FIRST_DISK {
+            f.xy.push([f64::INFINITY; 2]);
+            f.r.push(0.0);
+            f.next.push(NONE);
+            f.prev.push(NONE);
+        }
         f.next[LEFT as usize] = BOTTOM;
         f.prev[BOTTOM as usize] = LEFT;
         f.next[BOTTOM as usize] = RIGHT;
@@ -262,9 +270,16 @@ impl Front {
         f
     }
 
+    /// Index of entity `e` into `xy` and `r` if it is a disk.
     #[inline]
     fn disk(e: u32) -> Option<usize> {
-        (e >= FIRST_DISK).then(|| (e - FIRST_DISK) as usize)
+        (e >= FIRST_DISK).then_some(e as usize)
+    }
+
+    /// Number of disks placed.
+    #[inline]
+    fn len(&self) -> usize {
+        self.xy.len() - FIRST_DISK as usize
     }
 
     #[inline]
@@ -332,29 +347,46 @@ impl Front {
         }
     }
 
-    /// Collects into `self.hits` every entity the disk `(x, y, r)` overlaps,
-    /// except the supports `a` and `b`.
-    fn collect_hits(&mut self, x: f64, y: f64, r: f64, a: u32, b: u32) {
-        self.hits.clear();
+    /// Whether the disk `(x, y, r)` overlaps some entity other than the
+    /// supports `a` and `b`. The grid scan stops at the first overlap.
+    fn any_hit(&self, x: f64, y: f64, r: f64, a: u32, b: u32) -> bool {
         let tw = TOL * r;
-        if x - r < -tw && a != LEFT && b != LEFT {
-            self.hits.push(LEFT);
+        if (x - r < -tw && a != LEFT && b != LEFT)
+            || (x + r > self.width + tw && a != RIGHT && b != RIGHT)
+            || (y - r < -tw && a != BOTTOM && b != BOTTOM)
+        {
+            return true;
         }
-        if x + r > self.width + tw && a != RIGHT && b != RIGHT {
-            self.hits.push(RIGHT);
-        }
-        if y - r < -tw && a != BOTTOM && b != BOTTOM {
-            self.hits.push(BOTTOM);
-        }
-        let hits = &mut self.hits;
-        self.grid.for_each_within(x, y, r + self.rmax, |c| {
-            let e = c.k + FIRST_DISK;
-            let lim = (c.r + r) * (1.0 - TOL);
-            let (dx, dy) = (c.x - x, c.y - y);
-            if dx * dx + dy * dy < lim * lim && e != a && e != b {
-                hits.push(e);
+        let (xy, radius) = (&self.xy, &self.r);
+        self.grid.any_within(x, y, r + self.rmax, |ids| {
+            // Every slot is tested (free ones hold the left wall, at
+            // infinity): no branch on how full a cell is.
+            let mut hit = false;
+            for &e in ids {
+                let [cx, cy] = xy[e as usize];
+                let lim = (radius[e as usize] + r) * (1.0 - TOL);
+                let (dx, dy) = (cx - x, cy - y);
+                hit |= (dx * dx + dy * dy < lim * lim) & (e != a) & (e != b);
             }
-        });
+            hit
+        })
+    }
+
+    /// Whether the disk `(x, y, r)` overlaps entity `e` (the same test as
+    /// [`Front::any_hit`] applies to each entity).
+    fn hits(&self, e: u32, x: f64, y: f64, r: f64) -> bool {
+        let tw = TOL * r;
+        match e {
+            LEFT => x - r < -tw,
+            RIGHT => x + r > self.width + tw,
+            BOTTOM => y - r < -tw,
+            _ => {
+                let [cx, cy] = self.xy[e as usize];
+                let lim = (self.r[e as usize] + r) * (1.0 - TOL);
+                let (dx, dy) = (cx - x, cy - y);
+                dx * dx + dy * dy < lim * lim
+            }
+        }
     }
 
     /// Places a disk of radius `r` in pocket `(a, b)`, re-placing it against
@@ -367,8 +399,7 @@ impl Front {
                 self.stats.no_tangent += 1;
                 return None;
             };
-            self.collect_hits(x, y, r, a, b);
-            if self.hits.is_empty() {
+            if !self.any_hit(x, y, r, a, b) {
                 return Some(Candidate {
                     x,
                     y,
@@ -384,14 +415,14 @@ impl Front {
             for _ in 0..MAX_WALK {
                 if l != NONE {
                     l = self.prev[l as usize];
-                    if l != NONE && self.hits.contains(&l) {
+                    if l != NONE && self.hits(l, x, y, r) {
                         found = Some((l, true));
                         break;
                     }
                 }
                 if rr != NONE {
                     rr = self.next[rr as usize];
-                    if rr != NONE && self.hits.contains(&rr) {
+                    if rr != NONE && self.hits(rr, x, y, r) {
                         found = Some((rr, false));
                         break;
                     }
@@ -454,7 +485,7 @@ impl Front {
                 Ok(c)
             }
         };
-        for _ in 0..self.xy.len() + 3 {
+        for _ in 0..self.len() + 3 {
             let (d, support_fails) = match self.verdict(&cur, r) {
                 Verdict::Stable => return Ok(cur),
                 Verdict::Roll(d, s) => (d, s),
@@ -486,8 +517,7 @@ impl Front {
 
     /// Adds the disk at candidate `c`, removing the front span it hides. Returns its entity id.
     fn commit(&mut self, c: &Candidate, r: f64) -> u32 {
-        let k = self.xy.len();
-        let e = k as u32 + FIRST_DISK;
+        let e = self.xy.len() as u32;
         let mut s = self.next[c.left as usize];
         while s != c.right {
             let n = self.next[s as usize];
@@ -501,17 +531,11 @@ impl Front {
         self.prev[c.right as usize] = e;
         self.xy.push([c.x, c.y]);
         self.r.push(r);
-        let sup = |e: u32| match e {
-            LEFT => Support::Wall(Wall::Left),
-            RIGHT => Support::Wall(Wall::Right),
-            BOTTOM => Support::Wall(Wall::Bottom),
-            d => Support::Disk((d - FIRST_DISK) as usize),
-        };
-        self.supports.push([sup(c.left), sup(c.right)]);
+        self.supports.push([c.left, c.right]);
         self.valley.push(c.valley);
         self.fallback.push(c.fallback);
         self.stats.valley_rests += c.valley as usize;
-        self.grid.insert(k, c.x, c.y, r);
+        self.grid.insert(e, c.x, c.y);
         e
     }
 
@@ -521,8 +545,28 @@ impl Front {
     }
 }
 
-/// Heap entry ordered by landing height, then by entity ids (deterministic ties).
-type Entry = Reverse<(u64, u32, u32)>;
+/// Heap entry ordered by landing height, then by entity ids (deterministic
+/// ties): `order_key << 64 | a << 32 | b`, one integer comparison.
+type Entry = Reverse<u128>;
+
+fn entry(key: u64, a: u32, b: u32) -> Entry {
+    Reverse(((key as u128) << 64) | ((a as u128) << 32) | b as u128)
+}
+
+/// Key and pocket `(a, b)` of a heap entry.
+fn parts(e: Entry) -> (u64, u32, u32) {
+    ((e.0 >> 64) as u64, (e.0 >> 32) as u32, e.0 as u32)
+}
+
+/// The entity id `e` as a support.
+fn support(e: u32) -> Support {
+    match e {
+        LEFT => Support::Wall(Wall::Left),
+        RIGHT => Support::Wall(Wall::Right),
+        BOTTOM => Support::Wall(Wall::Bottom),
+        d => Support::Disk((d - FIRST_DISK) as usize),
+    }
+}
 
 fn from_order_key(k: u64) -> f64 {
     f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
@@ -565,18 +609,18 @@ pub fn pack(
         Order::Lowest => {
             let mut heap: BinaryHeap<Entry> = BinaryHeap::new();
             let push = |heap: &mut BinaryHeap<Entry>, f: &Front, a: u32, b: u32| {
-                heap.push(Reverse((order_key(f.key(a, b, r_ref)), a, b)));
+                heap.push(entry(order_key(f.key(a, b, r_ref)), a, b));
             };
             push(&mut heap, &f, LEFT, BOTTOM);
             push(&mut heap, &f, BOTTOM, RIGHT);
             let mut set_aside: Vec<Entry> = Vec::new();
-            'disks: while let Some(r) = next_radius(f.xy.len())? {
+            'disks: while let Some(r) = next_radius(f.len())? {
                 let mut best: Option<Candidate> = None;
                 let mut placed = None;
                 let mut tries = 0;
                 while tries < MAX_ATTEMPTS {
-                    let Some(entry) = heap.pop() else { break };
-                    let Reverse((_, a, b)) = entry;
+                    let Some(popped) = heap.pop() else { break };
+                    let (key, a, b) = parts(popped);
                     if !f.on_front(a) || f.next[a as usize] != b {
                         continue; // stale: not counted as a try
                     }
@@ -588,7 +632,7 @@ pub fn pack(
                         }
                         Ok(c) => {
                             // The pocket stays queued if the disk rolled away from it.
-                            set_aside.push(entry);
+                            set_aside.push(popped);
                             placed = Some(c);
                             break;
                         }
@@ -602,10 +646,9 @@ pub fn pack(
                             // Re-queue one disk height above where the disk got stuck, so an
                             // unstable pocket does not swallow every following disk; it comes
                             // back once its surroundings have risen.
-                            let Reverse((key, ..)) = entry;
                             let stuck = c.map_or(f64::NEG_INFINITY, |c| c.y);
                             let raised = from_order_key(key).max(stuck) + r;
-                            set_aside.push(Reverse((order_key(raised), a, b)));
+                            set_aside.push(entry(order_key(raised), a, b));
                         }
                     }
                 }
@@ -622,15 +665,15 @@ pub fn pack(
                     (None, None) => {
                         return Err(Error::Placement(format!(
                             "disk {} (radius {r}) has no overlap-free position in the container",
-                            f.xy.len()
+                            f.len()
                         )));
                     }
                 };
                 let e = f.commit(&c, r);
-                for entry in set_aside.drain(..) {
-                    let Reverse((_, a, b)) = entry;
+                for e in set_aside.drain(..) {
+                    let (_, a, b) = parts(e);
                     if f.on_front(a) && f.next[a as usize] == b {
-                        heap.push(entry);
+                        heap.push(e);
                     }
                 }
                 push(&mut heap, &f, c.left, e);
@@ -645,10 +688,10 @@ pub fn pack(
             let mut dir: i8 = 1;
             let mut cursor = LEFT;
             let mut sweep_x = f64::NEG_INFINITY;
-            'disks: while let Some(r) = next_radius(f.xy.len())? {
+            'disks: while let Some(r) = next_radius(f.len())? {
                 let mut best: Option<Candidate> = None;
                 let mut placed = None;
-                let limit = MAX_ATTEMPTS.max(2 * f.xy.len() + 4);
+                let limit = MAX_ATTEMPTS.max(2 * f.len() + 4);
                 for _ in 0..limit {
                     let (start, end) = if dir > 0 {
                         (LEFT, RIGHT)
@@ -702,7 +745,7 @@ pub fn pack(
                     (None, None) => {
                         return Err(Error::Placement(format!(
                             "disk {} (radius {r}) has no overlap-free position in the container",
-                            f.xy.len()
+                            f.len()
                         )));
                     }
                 };
@@ -729,19 +772,37 @@ pub fn pack(
     let mut front = Vec::new();
     let mut e = f.next[LEFT as usize];
     while e != RIGHT && e != NONE {
-        front.push(Front::disk(e).map_or(Support::Wall(Wall::Bottom), Support::Disk));
+        front.push(support(e));
         e = f.next[e as usize];
     }
+    let Front {
+        mut xy,
+        mut r,
+        supports: ids,
+        next,
+        prev,
+        grid,
+        valley,
+        fallback,
+        stats,
+        ..
+    } = f;
+    // Free the working state before the supports take their 32-byte form.
+    drop((next, prev, grid));
+    let supports = ids.iter().map(|&[a, b]| [support(a), support(b)]).collect();
+    drop(ids);
+    xy.drain(..FIRST_DISK as usize);
+    r.drain(..FIRST_DISK as usize);
     Ok(Packing {
         width,
         front,
-        xy: f.xy,
-        r: f.r,
-        supports: f.supports,
+        xy,
+        r,
+        supports,
         fallbacks,
-        valley: f.valley,
-        fallback: f.fallback,
-        stats: f.stats,
+        valley,
+        fallback,
+        stats,
     })
 }
 
