@@ -134,6 +134,8 @@ const NONE: u32 = u32::MAX;
 pub const TOL: f64 = 1e-9;
 /// Longest walk along the front when looking for the overlapped front entity.
 const MAX_WALK: usize = 256;
+/// Steps of that walk tried before the grid is asked whether anything overlaps.
+const NEAR_WALK: usize = 2;
 /// Most re-placements of one candidate before the attempt is aborted.
 const MAX_REPLACE: usize = 64;
 /// Most pockets one disk tries before the fallback placement is taken.
@@ -399,20 +401,29 @@ impl Front {
                 self.stats.no_tangent += 1;
                 return None;
             };
-            if !self.any_hit(x, y, r, a, b) {
-                return Some(Candidate {
-                    x,
-                    y,
-                    left: a,
-                    right: b,
-                    valley: false,
-                    fallback: false,
-                });
-            }
-            // Walk outward from the pocket, alternating sides, to the nearest hit on the front.
+            let accept = Candidate {
+                x,
+                y,
+                left: a,
+                right: b,
+                valley: false,
+                fallback: false,
+            };
+            // Walk outward from the pocket, alternating sides, to the nearest
+            // overlapped entity on the front. The overlapped entity is nearly
+            // always a near neighbour, so the first steps are tried before the
+            // grid: a hit there settles the walk without a grid scan. The grid
+            // decides only whether anything overlaps at all.
             let (mut l, mut rr) = (a, b);
             let mut found = None;
-            for _ in 0..MAX_WALK {
+            let mut overlapped = false;
+            for step in 0..MAX_WALK {
+                if step == NEAR_WALK {
+                    if !self.any_hit(x, y, r, a, b) {
+                        return Some(accept);
+                    }
+                    overlapped = true;
+                }
                 if l != NONE {
                     l = self.prev[l as usize];
                     if l != NONE && self.hits(l, x, y, r) {
@@ -430,6 +441,9 @@ impl Front {
                 if l == NONE && rr == NONE {
                     break;
                 }
+            }
+            if found.is_none() && !overlapped && !self.any_hit(x, y, r, a, b) {
+                return Some(accept);
             }
             self.stats.replacements += 1;
             let Some(found) = found else {
