@@ -3,7 +3,7 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use granpack::Model;
-use granpack::pipeline::{GenerateSettings, stage1};
+use granpack::pipeline::{GenerateSettings, stage1_packing};
 
 fn settings(n: usize, model: Model) -> GenerateSettings {
     let mut s = GenerateSettings::default();
@@ -18,8 +18,10 @@ fn stage1_bench(c: &mut Criterion) {
     for n in [1_000usize, 10_000, 100_000, 1_000_000] {
         let s = settings(n, Model::None);
         g.throughput(Throughput::Elements(n as u64));
+        // Stage 1 alone (size draws and packing), not the bed built from it
+        // (contacts, metrics): that is what the per-disk figure is about.
         g.bench_with_input(BenchmarkId::from_parameter(n), &s, |b, s| {
-            b.iter(|| stage1(s).unwrap())
+            b.iter(|| stage1_packing(s).unwrap())
         });
     }
     g.finish();

@@ -360,17 +360,25 @@ impl Front {
             return true;
         }
         let (xy, radius) = (&self.xy, &self.r);
+        // One length for both, so one bounds check serves both loads.
+        let n = xy.len().min(radius.len());
+        let (xy, radius) = (&xy[..n], &radius[..n]);
+        let overlaps = |e: u32| {
+            let [cx, cy] = xy[e as usize];
+            let lim = (radius[e as usize] + r) * (1.0 - TOL);
+            let (dx, dy) = (cx - x, cy - y);
+            dx * dx + dy * dy < lim * lim
+        };
         self.grid.any_within(x, y, r + self.rmax, |ids| {
             // Every slot is tested (free ones hold the left wall, at
-            // infinity): no branch on how full a cell is.
+            // infinity): no branch on how full a cell is. The supports touch
+            // the candidate, so they seldom pass the test; they are excluded
+            // only when something did.
             let mut hit = false;
             for &e in ids {
-                let [cx, cy] = xy[e as usize];
-                let lim = (radius[e as usize] + r) * (1.0 - TOL);
-                let (dx, dy) = (cx - x, cy - y);
-                hit |= (dx * dx + dy * dy < lim * lim) & (e != a) & (e != b);
+                hit |= overlaps(e);
             }
-            hit
+            hit && ids.iter().any(|&e| e != a && e != b && overlaps(e))
         })
     }
 

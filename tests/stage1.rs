@@ -387,3 +387,56 @@ fn fuzz_crash_front_polyline_with_repose_zero() {
     ];
     fuzz_stage1(&data);
 }
+
+#[test]
+fn slot_grid_offers_every_id_within_reach_including_spilled_ones() {
+    use granpack::grid::SlotGrid;
+    // A plain LCG: the test needs spread-out points, not a particular distribution.
+    let mut state = 12345u64;
+    let mut rnd = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    // Id 0 is the free-slot id; every fourth point lands in one cell, which spills.
+    let mut pts = vec![[f64::INFINITY; 2]];
+    for k in 0..2000 {
+        pts.push(if k % 4 == 0 {
+            [3.0 + 0.9 * rnd(), 3.0 + 0.9 * rnd()]
+        } else {
+            [10.0 * rnd(), 10.0 * rnd()]
+        });
+    }
+    let mut grid = SlotGrid::new(10.0, 1.0);
+    for (id, p) in pts.iter().enumerate().skip(1) {
+        grid.insert(id as u32, p[0], p[1]);
+    }
+    for _ in 0..500 {
+        let (x, y, reach) = (10.0 * rnd(), 10.0 * rnd(), 0.2 + 0.8 * rnd());
+        let mut seen = vec![0u32; pts.len()];
+        let stopped = grid.any_within(x, y, reach, |ids| {
+            for &id in ids {
+                seen[id as usize] += 1;
+            }
+            false
+        });
+        assert!(!stopped);
+        for (id, p) in pts.iter().enumerate().skip(1) {
+            let near = (p[0] - x).abs() <= reach && (p[1] - y).abs() <= reach;
+            assert!(
+                !near || seen[id] == 1,
+                "point {id} at {p:?} offered {} times",
+                seen[id]
+            );
+        }
+        // Early exit: the scan stops at the first call that reports a hit.
+        let mut calls = 0;
+        let any = grid.any_within(x, y, reach, |ids| {
+            calls += 1;
+            ids.iter().any(|&id| id != 0)
+        });
+        assert_eq!(any, seen.iter().skip(1).any(|&s| s > 0));
+        assert!(calls >= 1);
+    }
+}
