@@ -1,7 +1,9 @@
 //! Median wall times of the pipeline at one size, for the README's table:
 //! `cargo run --release --example timing -- N MODEL REPEATS`
 //! (MODEL: none, frictional, contact, bonded). Prints the medians of stage 1
-//! and stage 2, the status, and the peak memory of the process.
+//! and stage 2, the status, and the peak memory of the process (one run's
+//! worth: each run's bed is dropped before the next). For stage 1 alone see
+//! `examples/stage1.rs`.
 
 use granpack::Model;
 use granpack::pipeline::{GenerateSettings, generate};
@@ -38,6 +40,8 @@ fn main() {
     let (mut t1, mut t2) = (Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..repeats {
+        // Drop the previous bed first: two beds alive at once would double the peak.
+        drop(last.take());
         let (bed, status) = generate(&s, true).expect("valid settings");
         t1.push(bed.metrics.time_stage1_s.unwrap_or(0.0));
         t2.push(bed.metrics.time_stage2_s.unwrap_or(0.0));
