@@ -105,7 +105,9 @@ pub struct Cell {
 
 /// Like [`Grid`], but each cell keeps its disks' centres and radii inline, so
 /// a query reads contiguous memory instead of chasing indices into the disk
-/// arrays (stage 1 at 1e6 disks is bound by those cache misses).
+/// arrays. Used for the contacts of a finished bed; stage 1 uses the smaller
+/// [`SlotGrid`] (this one costs ~52 B/disk at 3 disks per cell: a header and
+/// a heap block per cell).
 #[derive(Debug, Clone)]
 pub struct DiskGrid {
     inv_cell: f64,
