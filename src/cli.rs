@@ -1,6 +1,6 @@
 //! Command-line arguments (clap derive) and their one conversion into library settings.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
@@ -501,6 +501,29 @@ impl BedArgs {
             });
         }
         Ok(s)
+    }
+}
+
+/// Every file `generate` writes for one `--out` path, as `write_bed` names
+/// them: `.data` and `.in` both give the LAMMPS pair (`<stem>.data`,
+/// `<stem>.in`), a `.csv` also gets `<stem>-contacts.csv` beside it.
+pub fn files_written(path: &Path) -> Vec<PathBuf> {
+    match granpack::io::Format::from_path(path) {
+        Ok(granpack::io::Format::LammpsData | granpack::io::Format::LammpsInput) => {
+            let (data, deck) = granpack::io::lammps_pair(path);
+            vec![data, deck]
+        }
+        Ok(granpack::io::Format::Csv) => {
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            vec![
+                path.to_path_buf(),
+                path.with_file_name(format!("{stem}-contacts.csv")),
+            ]
+        }
+        _ => vec![path.to_path_buf()],
     }
 }
 

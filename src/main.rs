@@ -94,7 +94,8 @@ fn generate(args: &GenerateArgs) -> Result<ExitCode> {
         print_summary(&bed);
         let written: Vec<_> = outs
             .iter()
-            .chain(svg.iter())
+            .flat_map(|p| cli::files_written(p))
+            .chain(svg.iter().cloned())
             .map(|p| p.display().to_string())
             .collect();
         println!("wrote {}", written.join(", "));

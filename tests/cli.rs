@@ -277,6 +277,54 @@ fn generate_writes_json_csv_svg_and_render_and_verify_read_them() {
 }
 
 #[test]
+fn generate_names_every_file_it_wrote_including_the_lammps_deck() {
+    let dir = tempdir("wrote");
+    let o = granpack(
+        &dir,
+        &[
+            "generate", "--model", "none", "--n", "50", "--out", "x.data", "--out", "y.in",
+            "--out", "t.csv",
+        ],
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("wrote "))
+        .unwrap_or_else(|| panic!("no wrote line: {stdout}"));
+    let listed: Vec<&str> = line.split(", ").collect();
+    assert_eq!(
+        listed,
+        [
+            "x.data",
+            "x.in",
+            "y.data",
+            "y.in",
+            "t.csv",
+            "t-contacts.csv"
+        ],
+        "{stdout}"
+    );
+    for f in &listed {
+        assert!(dir.join(f).is_file(), "{f} listed but not written");
+    }
+    // Nothing written that the line leaves out.
+    let mut on_disk: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    on_disk.sort();
+    let mut want: Vec<String> = listed.iter().map(|s| s.to_string()).collect();
+    want.sort();
+    assert_eq!(on_disk, want);
+}
+
+#[test]
 fn verify_finds_a_tampered_bed() {
     let dir = tempdir("tamper");
     assert_eq!(
