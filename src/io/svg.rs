@@ -150,3 +150,145 @@ fn escape(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
 }
+
+/// One panel of [`write_panels`]: a bed drawn over the outlines of a
+/// reference bed with the same disks (e.g. the stage-1 packing), each disk
+/// coloured by its distance from its reference position.
+#[derive(Debug, Clone)]
+pub struct Panel<'a> {
+    /// The bed drawn.
+    pub bed: &'a Bed,
+    /// The reference: same disks in the same order, drawn as grey outlines.
+    pub reference: &'a Bed,
+    /// Caption under the panel.
+    pub caption: String,
+}
+
+/// Writes panels side by side (at most `columns` per row), sharing one
+/// scale and one colour scale: the colour of a disk is its distance from
+/// its reference position over the mean radius, from 0 (dark) to the
+/// largest over all panels (light). `opt.width_px` is the width of a panel.
+pub fn write_panels(
+    panels: &[Panel],
+    columns: usize,
+    opt: &SvgOptions,
+    w: &mut dyn Write,
+) -> std::io::Result<()> {
+    let columns = columns.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(columns).max(1);
+    let wm = panels
+        .iter()
+        .map(|p| p.bed.container.width)
+        .fold(0.0, f64::max)
+        .max(f64::MIN_POSITIVE);
+    let top = panels
+        .iter()
+        .flat_map(|p| p.bed.disks.iter().chain(&p.reference.disks))
+        .map(|d| d.y + d.r)
+        .fold(0.1 * wm, f64::max);
+    let scale = opt.width_px / wm;
+    let margin = 10.0;
+    let title_h = if opt.title.is_empty() { 0.0 } else { 24.0 };
+    let caption_h = 32.0;
+    let (cell_w, cell_h) = (opt.width_px + 2.0 * margin, top * scale * 1.05 + caption_h);
+    let (pw, ph) = (
+        columns as f64 * cell_w,
+        title_h + rows as f64 * cell_h + 2.0 * margin + 16.0,
+    );
+    let distance = |p: &Panel, k: usize| {
+        let (a, b) = (&p.bed.disks[k], &p.reference.disks[k]);
+        (a.x - b.x).hypot(a.y - b.y)
+    };
+    let rmean = |b: &Bed| {
+        (b.disks.iter().map(|d| d.r).sum::<f64>() / b.disks.len().max(1) as f64)
+            .max(f64::MIN_POSITIVE)
+    };
+    let umax = panels
+        .iter()
+        .flat_map(|p| {
+            let r = rmean(p.reference);
+            (0..p.bed.disks.len().min(p.reference.disks.len())).map(move |k| distance(p, k) / r)
+        })
+        .fold(0.0, f64::max);
+    writeln!(
+        w,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{pw:.0}" height="{ph:.0}" viewBox="0 0 {pw:.2} {ph:.2}">"#
+    )?;
+    writeln!(w, r#"<rect width="100%" height="100%" fill="white"/>"#)?;
+    if !opt.title.is_empty() {
+        writeln!(
+            w,
+            r#"<text x="{margin:.1}" y="17" font-family="sans-serif" font-size="14">{}</text>"#,
+            escape(&opt.title)
+        )?;
+    }
+    for (k, p) in panels.iter().enumerate() {
+        let (col, row) = (k % columns, k / columns);
+        let ox = col as f64 * cell_w + margin;
+        let oy = title_h + row as f64 * cell_h + top * scale * 1.05;
+        let px = |x: f64| ox + x * scale;
+        let py = |y: f64| oy - y * scale;
+        writeln!(
+            w,
+            r#"<g fill="none" stroke="rgb(170,170,170)" stroke-width="0.4">"#
+        )?;
+        for d in &p.reference.disks {
+            writeln!(
+                w,
+                r#"<circle cx="{:.2}" cy="{:.2}" r="{:.2}"/>"#,
+                px(d.x),
+                py(d.y),
+                d.r * scale
+            )?;
+        }
+        writeln!(w, "</g>")?;
+        let r = rmean(p.reference);
+        writeln!(
+            w,
+            r#"<g stroke="black" stroke-width="0.3" fill-opacity="0.8">"#
+        )?;
+        for (i, d) in p.bed.disks.iter().enumerate() {
+            let u = if i < p.reference.disks.len() {
+                distance(p, i) / r
+            } else {
+                0.0
+            };
+            let (cr, cg, cb) = ramp(if umax > 0.0 { u / umax } else { 0.0 });
+            writeln!(
+                w,
+                r#"<circle cx="{:.2}" cy="{:.2}" r="{:.2}" fill="rgb({cr},{cg},{cb})"/>"#,
+                px(d.x),
+                py(d.y),
+                d.r * scale
+            )?;
+        }
+        writeln!(w, "</g>")?;
+        let wall_top = py(top * 1.05);
+        let bw = p.bed.container.width;
+        writeln!(
+            w,
+            r#"<polyline points="{:.2},{:.2} {:.2},{:.2} {:.2},{:.2} {:.2},{:.2}" fill="none" stroke="black" stroke-width="2"/>"#,
+            px(0.0),
+            wall_top,
+            px(0.0),
+            py(0.0),
+            px(bw),
+            py(0.0),
+            px(bw),
+            wall_top
+        )?;
+        writeln!(
+            w,
+            r#"<text x="{:.1}" y="{:.1}" font-family="sans-serif" font-size="11">{}</text>"#,
+            ox,
+            oy + 16.0,
+            escape(&p.caption)
+        )?;
+    }
+    writeln!(
+        w,
+        r#"<text x="{margin:.1}" y="{:.1}" font-family="sans-serif" font-size="11">colour: distance from the grey reference position, 0 (dark) to {umax:.3e} mean radii (light)</text>"#,
+        ph - 4.0
+    )?;
+    writeln!(w, "</svg>")
+}
