@@ -246,16 +246,17 @@ pub struct TablesArgs {
     /// Disks of the DEM pour [default: as Table 1's bed].
     #[arg(long)]
     pub dem_n: Option<usize>,
-    /// CPU-time cap of the DEM run in seconds [default: 300].
+    /// Time cap of the DEM run in seconds (LAMMPS elapsed time) [default: 300].
     #[arg(long, default_value_t = 300.0)]
     pub dem_cap: f64,
     /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).
     #[arg(long)]
     pub reuse_dem: bool,
-    /// Largest bed of the complexity fit [default: 100000; quick 2000].
+    /// Largest bed of the complexity fit (sizes 1e3, 1e4, 1e5) [default: 100000; quick 2000].
     #[arg(long)]
     pub max_n: Option<usize>,
-    /// Skip a stage-2 scaling point predicted to take longer than this (s).
+    /// Time cap (s) of each stage-1 + stage-2 scaling point: a run is stopped there and the
+    /// table says so [default: 300; quick 5].
     #[arg(long)]
     pub scaling_budget: Option<f64>,
 }

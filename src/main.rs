@@ -256,6 +256,9 @@ fn tables(args: &TablesArgs) -> Result<ExitCode> {
     if let Some(b) = args.scaling_budget {
         ts.scaling_budget_s = b;
     }
+    // Scaling points run as child `generate`s of this binary, so a slow
+    // stage 2 is stopped at the cap instead of hanging the table.
+    ts.exe = std::env::current_exe().ok();
     ts.command = std::env::args()
         .skip(1)
         .fold("granpack".to_string(), |a, b| a + " " + &b);

@@ -17,10 +17,12 @@ use std::time::Instant;
 use crate::bed::{Bed, Disk, Metrics, Model, Provenance, SCHEMA, Support};
 use crate::container::{Container, Wall};
 use crate::ensemble::{RunRecord, Shard, Summary};
+use crate::equilibrium::EquilibriumSettings;
 use crate::error::{Error, Result};
 use crate::front::{Arrange, Laminae};
-use crate::io::svg::SvgOptions;
+use crate::io::svg::{Panel, SvgOptions};
 use crate::io::write_atomic;
+use crate::multistart::{MultistartReport, MultistartSettings};
 use crate::pipeline::{GenerateSettings, generate};
 use crate::sizes::{DistKind, SizeSettings};
 
@@ -56,8 +58,13 @@ pub struct TablesSettings {
     pub seed: u64,
     /// Bed sizes of the complexity fit.
     pub scaling_n: Vec<usize>,
-    /// A scaling point whose predicted time exceeds this (s) is skipped.
+    /// Time cap (s) of one stage-1 + stage-2 scaling point. With
+    /// [`TablesSettings::exe`] each point runs in a child process killed at
+    /// the cap; in process, a point predicted to exceed it is skipped.
     pub scaling_budget_s: f64,
+    /// The `granpack` executable that runs capped scaling points
+    /// (`generate` in a child process); `None`: run them in process.
+    pub exe: Option<PathBuf>,
     /// Repeats per stage-1 timing (the median is reported).
     pub repeats: usize,
     /// Repeats per stage-1 + stage-2 timing at up to 3000 disks.
@@ -66,6 +73,8 @@ pub struct TablesSettings {
     pub k_n_sweep: Vec<f64>,
     /// Friction coefficients of Table 3.
     pub mu_sweep: Vec<f64>,
+    /// Fig. 5: distinct equilibria of one packing.
+    pub fig5: Fig5Settings,
     /// The DEM column; `None`: skipped (the table says so and why).
     pub dem: Option<DemSettings>,
     /// Why the DEM column is skipped, when it is.
@@ -83,12 +92,19 @@ impl TablesSettings {
             n: 1000,
             seeds: 20,
             seed: 1,
-            scaling_n: vec![1000, 3000, 10_000, 30_000, 100_000],
-            scaling_budget_s: 120.0,
+            scaling_n: vec![1000, 10_000, 100_000],
+            scaling_budget_s: 300.0,
+            exe: None,
             repeats: 5,
             repeats2: 3,
             k_n_sweep: vec![1e2, 1e3, 1e4, 1e5, 1e6],
             mu_sweep: vec![0.1, 0.2, 0.3, 30f64.to_radians().tan(), 1.0],
+            fig5: Fig5Settings {
+                n: 200,
+                starts: [10, 4, 4],
+                amplitude: 0.05,
+                seeds: 6,
+            },
             dem: None,
             dem_skipped: "lmp not found on PATH".into(),
             command: "granpack tables --out paper/".into(),
@@ -107,11 +123,32 @@ impl TablesSettings {
             repeats2: 1,
             k_n_sweep: vec![1e2, 1e4, 1e6],
             mu_sweep: vec![1.0],
+            fig5: Fig5Settings {
+                n: 20,
+                starts: [4, 2, 2],
+                amplitude: 0.05,
+                seeds: 3,
+            },
             dem_skipped: "skipped with --quick".into(),
             command: "granpack tables --quick".into(),
             ..TablesSettings::full(out)
         }
     }
+}
+
+/// Fig. 5: one stage-1 packing solved from many starts with each model, and
+/// the same model over front seeds for comparison.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fig5Settings {
+    /// Disks of the packing.
+    pub n: usize,
+    /// Starts per model: bonded, contact, frictional (frictional starts are
+    /// the solver routes in turn: its problem is posed on the packing).
+    pub starts: [usize; 3],
+    /// Random displacement of the starts (radii).
+    pub amplitude: f64,
+    /// Front seeds of the across-seeds comparison (same model, same N).
+    pub seeds: usize,
 }
 
 /// The LAMMPS pour-and-settle run of the DEM column.
@@ -121,7 +158,7 @@ pub struct DemSettings {
     pub lmp: PathBuf,
     /// Disks (the radii of the granpack bed of the same seed and size).
     pub n: usize,
-    /// Cap on LAMMPS's CPU time (s); the run stops there, settled or not.
+    /// Cap on the LAMMPS run (s, its elapsed `cpu` time); the run stops there, settled or not.
     pub cap_s: f64,
     /// Settled when the kinetic energy per disk is below `ke_tol * m g d`.
     pub ke_tol: f64,
@@ -306,25 +343,105 @@ pub fn fit_exponent(points: &[(usize, f64)]) -> Option<(f64, usize, usize)> {
     (sxx > 0.0).then_some((sxy / sxx, lo, hi))
 }
 
-/// Times stage 1 (median of `repeats1`) and the full pipeline (median of
-/// `repeats2` up to 3000 disks, one run above) at every size of `ns`. A
-/// stage-2 point whose time, extrapolated from the previous one with the
-/// exponent measured between the last two points (2.3, the reference
-/// solver's, before there are two; clamped to [1, 3]), would exceed
-/// `budget_s` is skipped and says so.
+/// Runs `exe generate` for the default pipeline's bed of `n` disks in a
+/// child process, killed after `cap_s`. Returns the total (stage 1 + stage
+/// 2) time from the bed's own metrics, its packing fraction and status.
+fn capped_generate(exe: &Path, n: usize, seed: u64, cap_s: f64) -> (Cell, Option<f64>, String) {
+    let dir = std::env::temp_dir().join(format!(
+        "granpack-scaling-{}-{n}-{seed}",
+        std::process::id()
+    ));
+    let _ = std::fs::create_dir_all(&dir);
+    let out = dir.join("bed.json");
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args(["generate", "--quiet", "--dist", "normal", "--n"])
+        .arg(n.to_string())
+        .arg("--seed")
+        .arg(seed.to_string())
+        .arg("--out")
+        .arg(&out);
+    let result = match run_capped(cmd, cap_s) {
+        Err(e) => (Err(e.clone()), None, format!("error: {e}")),
+        Ok(None) => {
+            let why = format!("not finished within the cap of {cap_s:.0} s");
+            (Err(why.clone()), None, why)
+        }
+        Ok(Some(st)) if !matches!(st.code(), Some(0 | 3)) => {
+            let why = format!("error: generate exited with {st}");
+            (Err(why.clone()), None, why)
+        }
+        Ok(Some(_)) => match crate::io::read_bed(&out) {
+            Ok(bed) => {
+                let m = &bed.metrics;
+                let total = match (m.time_stage1_s, m.time_stage2_s) {
+                    (Some(a), Some(b)) => Ok(a + b),
+                    _ => Err("no times recorded".to_string()),
+                };
+                let status = m.status.clone().unwrap_or_else(|| "stage1".into());
+                (total, m.packing_fraction, status)
+            }
+            Err(e) => (Err(e.to_string()), None, format!("error: {e}")),
+        },
+    };
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+/// Runs `cmd` (output discarded) and waits at most `cap_s`: `None` if it
+/// was killed at the cap.
+fn run_capped(
+    mut cmd: std::process::Command,
+    cap_s: f64,
+) -> std::result::Result<Option<std::process::ExitStatus>, String> {
+    let mut child = cmd
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| e.to_string())?;
+    let t0 = Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().map_err(|e| e.to_string())? {
+            return Ok(Some(st));
+        }
+        if t0.elapsed().as_secs_f64() > cap_s {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Ok(None);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Times stage 1 (median of `repeats1`, in process) and the default
+/// pipeline (median of `repeats2` up to 3000 disks, one run above) at every
+/// size of `ns`. With `exe`, each pipeline run is a child `generate` killed
+/// at `budget_s` (the cell then says so, and larger sizes are skipped); a
+/// point whose time, extrapolated from the previous one with the exponent
+/// measured between the last two points (2.3, the reference solver's,
+/// before there are two; clamped to [1, 3]), would exceed twice the cap is
+/// skipped and says so. Without `exe` (in process, no way to stop a solve)
+/// the skip threshold is the cap itself.
 pub fn scaling(
     ns: &[usize],
     seed: u64,
     repeats1: usize,
     repeats2: usize,
     budget_s: f64,
+    exe: Option<&Path>,
 ) -> Vec<ScalingPoint> {
     let mut out: Vec<ScalingPoint> = Vec::new();
     let mut done: Vec<(usize, f64)> = Vec::new();
     let mut stage2_dead: Option<String> = None;
+    let threshold = if exe.is_some() {
+        2.0 * budget_s
+    } else {
+        budget_s
+    };
     for &n in ns {
         let reps = if n <= 10_000 { repeats1 } else { 1 };
         let s1 = timed_run(&bed_settings(n, DistKind::Normal, seed, Model::None), reps);
+        let phi1 = s1.bed.as_ref().and_then(|b| b.metrics.packing_fraction);
         let exponent = match done.as_slice() {
             [.., (n0, t0), (n1, t1)] => {
                 ((t1 / t0).ln() / (*n1 as f64 / *n0 as f64).ln()).clamp(1.0, 3.0)
@@ -334,26 +451,37 @@ pub fn scaling(
         let predicted = done
             .last()
             .map(|&(m, t)| t * (n as f64 / m as f64).powf(exponent));
+        let reps2 = if n <= 3000 { repeats2.max(1) } else { 1 };
         let (total, phi, status) = if let Some(why) = &stage2_dead {
-            (
-                Err(why.clone()),
-                s1.bed.as_ref().and_then(|b| b.metrics.packing_fraction),
-                why.clone(),
-            )
-        } else if predicted.is_some_and(|p| p > budget_s) {
+            (Err(why.clone()), phi1, why.clone())
+        } else if predicted.is_some_and(|p| p > threshold) {
             let why = format!(
-                "skipped: predicted {:.0} s > budget {budget_s:.0} s",
+                "skipped: predicted {:.0} s > {threshold:.0} s",
                 predicted.unwrap_or(0.0)
             );
-            (
-                Err(why.clone()),
-                s1.bed.as_ref().and_then(|b| b.metrics.packing_fraction),
-                why,
-            )
+            (Err(why.clone()), phi1, why)
+        } else if let Some(exe) = exe {
+            let runs: Vec<(Cell, Option<f64>, String)> = (0..reps2)
+                .map(|_| capped_generate(exe, n, seed, budget_s))
+                .collect();
+            let times: Vec<f64> = runs.iter().filter_map(|r| r.0.clone().ok()).collect();
+            let last = runs
+                .last()
+                .cloned()
+                .unwrap_or((Err("no run".into()), None, "".into()));
+            if times.len() == runs.len() {
+                let t = median(times);
+                done.push((n, t));
+                (Ok(t), last.1, last.2)
+            } else {
+                let failed = runs.iter().find(|r| r.0.is_err()).cloned().unwrap_or(last);
+                stage2_dead = Some(format!("skipped: N = {n} {}", failed.2));
+                (failed.0, failed.1.or(phi1), failed.2)
+            }
         } else {
             let r = timed_run(
                 &bed_settings(n, DistKind::Normal, seed, Model::Frictional),
-                if n <= 3000 { repeats2 } else { 1 },
+                reps2,
             );
             let phi = r.bed.as_ref().and_then(|b| b.metrics.packing_fraction);
             match r.t2 {
@@ -410,55 +538,109 @@ pub struct DemResult {
     /// Free-fall time of the start's height, `sqrt(2 h / g)` (s): a lower
     /// bound on the simulated time a pour needs.
     pub fall_time_s: f64,
+    /// Solid area fraction of the loose start (disk area over width times
+    /// the start's top).
+    pub start_fraction: f64,
+    /// Lowest "% CPU use" LAMMPS reported for its runs (a loaded machine
+    /// slows the wall clock, not the physics).
+    pub cpu_share: Option<f64>,
     /// Taken from an identical earlier run (`reuse`).
     pub reused: bool,
     /// The settled bed (model `none`, geometric contacts with their overlaps).
     pub bed: Bed,
 }
 
-/// Radius of the LAMMPS start: a square lattice of pitch `2.04 rmax`, filled
-/// row by row in placement order, with a small deterministic jitter.
-fn lattice(radii: &[f64], width: f64) -> Vec<[f64; 2]> {
-    let rmax = radii.iter().copied().fold(0.0, f64::max);
-    let pitch = 2.04 * rmax;
-    let cols = ((width / pitch).floor() as usize).max(1);
-    let x0 = 0.5 * (width - (cols as f64 - 1.0) * pitch);
-    radii
+/// The loose start of the DEM pour: disks in placement order, left to right
+/// in rows across the width, each dropped straight down onto the disks
+/// already there (no rolling) and left `gap` of its radius above them and
+/// from its row neighbour. Returns the centres and the top of the start.
+pub fn pour_start(radii: &[f64], width: f64, gap: f64) -> (Vec<[f64; 2]>, f64) {
+    let mut out: Vec<[f64; 2]> = Vec::with_capacity(radii.len());
+    let mut x = 0.0;
+    for &r in radii {
+        let g = gap * r;
+        if x + 2.0 * (r + g) > width {
+            x = 0.0;
+        }
+        let xc = (x + r + g).min(width - r);
+        x = xc + r + g;
+        let mut y = r + g;
+        for (p, &rj) in out.iter().zip(radii) {
+            let dx = (xc - p[0]).abs();
+            let s = r + rj + g;
+            if dx < s {
+                y = y.max(p[1] + (s * s - dx * dx).sqrt());
+            }
+        }
+        out.push([xc, y]);
+    }
+    let top = out
         .iter()
-        .enumerate()
-        .map(|(k, _)| {
-            let (row, col) = (k / cols, k % cols);
-            // Golden-ratio jitter: +-1 % of the pitch, deterministic.
-            let j = ((k as f64 * 0.618_033_988_749_895).fract() - 0.5) * 0.02 * pitch;
-            [
-                x0 + col as f64 * pitch + j,
-                rmax * 1.02 + row as f64 * pitch,
-            ]
-        })
-        .collect()
+        .zip(radii)
+        .map(|(p, r)| p[1] + r)
+        .fold(0.0, f64::max);
+    (out, top)
 }
 
-/// Time step of the DEM run: 1/25 of the contact time of the two lightest
-/// grains, `pi sqrt(m_eff / k_n)`.
+/// Mass classes of the DEM run: atom type (1-based) of each disk and the
+/// class's mass (geometric centre of its bin), `classes` log-spaced bins
+/// over the bed's masses. `fix viscous ... scale` then gives every class
+/// the drag `m / tau`: one damping time for all grains.
+pub fn mass_classes(bed: &Bed, classes: usize) -> (Vec<usize>, Vec<f64>) {
+    let (lo, hi) = bed.disks.iter().fold((f64::INFINITY, 0.0f64), |(a, b), d| {
+        (a.min(d.m), b.max(d.m))
+    });
+    if bed.disks.is_empty() || hi <= lo {
+        return (vec![1; bed.disks.len()], vec![hi.max(lo).max(0.0)]);
+    }
+    let (l0, span) = (lo.ln(), hi.ln() - lo.ln());
+    let types = bed
+        .disks
+        .iter()
+        .map(|d| (((d.m.ln() - l0) / span * classes as f64) as usize).min(classes - 1) + 1)
+        .collect();
+    let masses = (0..classes)
+        .map(|b| (l0 + (b as f64 + 0.5) * span / classes as f64).exp())
+        .collect();
+    (types, masses)
+}
+
+/// Mass classes of the DEM run.
+const DEM_CLASSES: usize = 16;
+/// Damping times (s) of the DEM run's mass-proportional drag: while the
+/// start falls (light: terminal velocity 0.2 m/s), then while it settles
+/// (strong: kinetic energy decays ~ exp(-2 t / tau)). Measured on the
+/// 1000-disk bed: a single 0.01 s took ~0.09 s simulated to approach the
+/// criterion, 0.002 s slowed the last rearrangements to its terminal
+/// velocity, 0.02 s then 0.004 s settled fastest.
+pub const DEM_DRAG_TAU: [f64; 2] = [0.02, 0.004];
+/// Gap of the loose start, in radii.
+const DEM_START_GAP: f64 = 0.05;
+
+/// Time step of the DEM run: 1/10 of the contact time of the two lightest
+/// grains, `pi sqrt(m_eff / k_n)`, `m_eff = m_min / 2`.
 fn dem_dt(m_min: f64, k_n: f64) -> f64 {
-    std::f64::consts::PI * (0.5 * m_min / k_n).sqrt() / 25.0
+    std::f64::consts::PI * (0.5 * m_min / k_n).sqrt() / 10.0
 }
 
 /// The LAMMPS data file of the loose start (`atom_style sphere`, 2D):
-/// diameters and densities of the granpack bed's disks.
+/// diameters and densities of the granpack bed's disks, one atom type per
+/// mass class ([`mass_classes`]).
 pub fn lammps_data(bed: &Bed, start: &[[f64; 2]], top: f64) -> String {
     let rmax = bed.rmax();
     let w = bed.container.width;
+    let (types, masses) = mass_classes(bed, DEM_CLASSES);
     let mut s = String::new();
-    s += "granpack tables: DEM pour-and-settle start (loose lattice)\n\n";
-    s += &format!("{} atoms\n1 atom types\n\n", bed.disks.len());
+    s += "granpack tables: DEM pour-and-settle start (disks dropped in rows, loose)\n\n";
+    s += &format!("{} atoms\n{} atom types\n\n", bed.disks.len(), masses.len());
     s += &format!("{:?} {:?} xlo xhi\n", -0.05 * w, 1.05 * w);
     s += &format!("{:?} {:?} ylo yhi\n", -rmax, top);
     s += &format!("{:?} {:?} zlo zhi\n\nAtoms # sphere\n\n", -rmax, rmax);
     for (k, (d, p)) in bed.disks.iter().zip(start).enumerate() {
         s += &format!(
-            "{} 1 {:?} {:?} {:?} {:?} 0.0\n",
+            "{} {} {:?} {:?} {:?} {:?} 0.0\n",
             k + 1,
+            types[k],
             2.0 * d.r,
             bed.material.density,
             p[0],
@@ -469,9 +651,14 @@ pub fn lammps_data(bed: &Bed, start: &[[f64; 2]], top: f64) -> String {
 }
 
 /// The LAMMPS input deck: Hookean contacts with history (the bed's `k_n`,
-/// `k_t`, `mu`), granular walls at `x = 0`, `x = W`, `y = 0`, gravity, normal
-/// damping of 1/10 critical for the lightest pair, run until the kinetic
-/// energy per disk is below `ke_ref` or the CPU time reaches `cap_s`.
+/// `k_t`, `mu`), granular walls at `x = 0`, `x = W`, `y = 0`, gravity,
+/// normal damping of 1/10 critical for the lightest pair, and a drag
+/// `m v / tau` on every grain ([`DEM_DRAG_TAU`]; `fix viscous` scaled per
+/// mass class) to settle in reasonable time; it adds no force at rest. A
+/// pour phase of `t_gate` (light drag), then a settling phase (strong drag)
+/// until the kinetic energy per disk is below `ke_ref` (checked every 500
+/// steps) or the wall-clock time reaches `cap_s`; then the drag is removed and the forces are evaluated once more
+/// (`run 0`) for the dump, so the residual is that of contacts and gravity.
 pub fn lammps_deck(bed: &Bed, dt: f64, ke_ref: f64, t_gate: f64, cap_s: f64) -> String {
     let m = &bed.material;
     let m_min = bed.disks.iter().map(|d| d.m).fold(f64::INFINITY, f64::min);
@@ -480,6 +667,19 @@ pub fn lammps_deck(bed: &Bed, dt: f64, ke_ref: f64, t_gate: f64, cap_s: f64) -> 
     let w = bed.container.width;
     let skin = 0.2 * bed.rmax();
     let gran = format!("{:?} {:?} {:?} NULL {:?} 1", m.k_n, m.k_t, gamma_n, m.mu);
+    let (_, masses) = mass_classes(bed, DEM_CLASSES);
+    let m0 = masses
+        .first()
+        .copied()
+        .unwrap_or(1.0)
+        .max(f64::MIN_POSITIVE);
+    let scales: String = masses
+        .iter()
+        .enumerate()
+        .map(|(k, mk)| format!(" scale {} {:?}", k + 1, mk / m0))
+        .collect();
+    let drag = |tau: f64| format!("{:?}{scales}", m0 / tau);
+    let pour_steps = (t_gate / dt).ceil().max(1.0) as u64;
     format!(
         "# granpack tables: DEM pour-and-settle of the granpack bed's radii\n\
 units si\n\
@@ -497,6 +697,8 @@ fix walls all wall/gran hooke/history {gran} xplane 0.0 {w:?}\n\
 fix floor all wall/gran hooke/history {gran} yplane 0.0 NULL\n\
 fix grav all gravity {g:?} vector 0 -1 0\n\
 fix integ all nve/sphere\n\
+# pour: drag m v / tau, tau = {tau1:?} s, for every mass class (type)\n\
+fix drag all viscous {drag1}\n\
 fix twod all enforce2d\n\
 timestep {dt:?}\n\
 compute ke all ke\n\
@@ -507,12 +709,24 @@ variable over equal cpu>{cap_s:?}\n\
 thermo_style custom step time c_ke c_rot v_kepn atoms cpu\n\
 thermo_modify lost ignore norm no flush yes\n\
 thermo 20000\n\
-fix settle all halt 500 v_crit < 1.0 error continue\n\
 fix cap all halt 500 v_over > 0.5 error continue\n\
+run {pour_steps}\n\
+# settle: tau = {tau2:?} s until KE/N < ke_ref (or the time cap)\n\
+unfix drag\n\
+fix drag all viscous {drag2}\n\
+fix settle all halt 500 v_crit < 1.0 error continue\n\
 run 2000000000\n\
 print \"GRANPACK_END $(step) $(time:%.10e) $(v_kepn:%.10e) $(atoms)\"\n\
+unfix drag\n\
+unfix settle\n\
+unfix cap\n\
+run 0\n\
 write_dump all custom dem.dump id radius mass x y vx vy fx fy tqz modify sort id format float %.17g\n",
         g = m.g,
+        tau1 = DEM_DRAG_TAU[0],
+        tau2 = DEM_DRAG_TAU[1],
+        drag1 = drag(DEM_DRAG_TAU[0]),
+        drag2 = drag(DEM_DRAG_TAU[1]),
     )
 }
 
@@ -643,8 +857,13 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
     };
     std::fs::create_dir_all(work).map_err(io(work))?;
     let radii: Vec<f64> = bed.disks.iter().map(|d| d.r).collect();
-    let start = lattice(&radii, bed.container.width);
-    let top = start.iter().map(|p| p[1]).fold(0.0, f64::max) + 2.0 * bed.rmax();
+    let (start, start_top) = pour_start(&radii, bed.container.width, DEM_START_GAP);
+    let start_fraction = radii
+        .iter()
+        .map(|r| std::f64::consts::PI * r * r)
+        .sum::<f64>()
+        / (bed.container.width * start_top).max(f64::MIN_POSITIVE);
+    let top = start_top + 2.0 * bed.rmax();
     let n = bed.disks.len() as f64;
     let m_mean = bed.disks.iter().map(|d| d.m).sum::<f64>() / n;
     let d_mean = bed.disks.iter().map(|d| 2.0 * d.r).sum::<f64>() / n;
@@ -652,8 +871,14 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
     let g = bed.material.g;
     let ke_ref = dem.ke_tol * m_mean * g * d_mean;
     let dt = dem_dt(m_min, bed.material.k_n);
-    // Settling is only checked once the grains had time to fall half the start's height.
-    let t_gate = 0.5 * (2.0 * top / g).sqrt();
+    // The pour phase: the free fall of the start's top to the height of a
+    // bed at solid fraction 0.8 (at least one largest diameter).
+    let bed_height = radii
+        .iter()
+        .map(|r| std::f64::consts::PI * r * r)
+        .sum::<f64>()
+        / (0.8 * bed.container.width);
+    let t_gate = (2.0 * (start_top - bed_height).max(2.0 * bed.rmax()) / g).sqrt();
     let write = |name: &str, text: &str| {
         let p = work.join(name);
         std::fs::write(&p, text).map_err(io(&p))
@@ -700,6 +925,15 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
         .map(|v| v.parse().unwrap_or(f64::NAN))
         .collect();
     let (steps, sim_time, kepn, atoms) = (f[0] as u64, f[1], f[2], f[3] as usize);
+    // LAMMPS's "% CPU use" of its runs: the lowest says how much of a core
+    // a loaded machine left it.
+    let cpu_share = log
+        .lines()
+        .filter_map(|l| {
+            l.split_once("% CPU use")
+                .and_then(|(a, _)| a.trim().parse::<f64>().ok())
+        })
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.min(v))));
     let dump_path = work.join("dem.dump");
     let dump = std::fs::read_to_string(&dump_path).map_err(io(&dump_path))?;
     let atoms_v = read_dump(&dump).map_err(|reason| Error::Format {
@@ -787,6 +1021,8 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
         },
         lost: bed.disks.len().saturating_sub(atoms),
         fall_time_s: (2.0 * top / g).sqrt(),
+        start_fraction,
+        cpu_share,
         reused,
         bed: settled_bed,
     })
@@ -832,17 +1068,30 @@ impl Table1 {
             }
         };
         let aft_exp = fit_exponent(&self.scaling.iter().map(|p| (p.n, p.t1)).collect::<Vec<_>>());
+        // Only sizes whose stage 2 converged within the cap enter the fit.
         let g_exp = fit_exponent(
             &self
                 .scaling
                 .iter()
+                .filter(|p| p.status == "converged")
                 .filter_map(|p| p.total.as_ref().ok().map(|t| (p.n, *t)))
                 .collect::<Vec<_>>(),
         );
-        let exp = |e: Option<(f64, usize, usize)>| {
+        let left_out: Vec<String> = self
+            .scaling
+            .iter()
+            .filter(|p| p.status != "converged")
+            .map(|p| format!("N = {}: {}", p.n, p.status))
+            .collect();
+        let exp = |e: Option<(f64, usize, usize)>, with_left_out: bool| {
+            let tail = if with_left_out && !left_out.is_empty() {
+                format!("; left out: {}", left_out.join("; "))
+            } else {
+                String::new()
+            };
             e.map_or(
-                "n/a (fewer than 2 sizes within the time budget, see scaling.csv)".to_string(),
-                |(a, lo, hi)| format!("N^{a:.2} (N = {lo}..{hi})"),
+                format!("n/a (fewer than 2 sizes converged within the time cap{tail})"),
+                |(a, lo, hi)| format!("N^{a:.2} (N = {lo}..{hi}{tail})"),
             )
         };
         let d = self.dem.as_ref();
@@ -978,7 +1227,11 @@ impl Table1 {
             ),
             (
                 "measured complexity",
-                ["not measured (one size)".into(), exp(aft_exp), exp(g_exp)],
+                [
+                    "not measured (one size)".into(),
+                    exp(aft_exp, false),
+                    exp(g_exp, true),
+                ],
                 [
                     String::new(),
                     aft_exp.map_or(String::new(), |e| format!("{:?}", e.0)),
@@ -1010,16 +1263,23 @@ impl Table1 {
                 let rate = r.steps as f64 / r.wall_s.max(1e-9);
                 writeln!(
                     w,
-                    "- DEM: {} disks (the granpack bed's radii, same seed), loose square-lattice start (pitch 2.04 rmax) in the same container, Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, time step {:.3e} s (1/25 of the lightest pair's contact time), {} steps ({:.0} steps/s), {:.4} s simulated; {}; final KE/N = {:.2e} m g d (criterion {:e}){}.",
+                    "- DEM: {} disks (the granpack bed's radii, same seed) in the same container. Loose start: in placement order, rows across the width, each disk dropped straight down onto those below without rolling and left 5 % of its radius apart (solid fraction {:.3} up to the start's top). Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, and a drag m v / tau on every grain (`fix viscous` scaled over {} mass classes: one damping time for all sizes; tau = {} s while the start falls, then {} s; no force at rest, removed before the final force evaluation). Time step {:.3e} s (1/10 of the lightest pair's contact time), {} steps ({:.0} steps/s{}), {:.4} s simulated; {}; final KE/N = {:.2e} m g d (criterion {:e}){}.",
                     r.n,
+                    r.start_fraction,
+                    DEM_CLASSES,
+                    DEM_DRAG_TAU[0],
+                    DEM_DRAG_TAU[1],
                     r.dt,
                     r.steps,
                     rate,
+                    r.cpu_share.map_or(String::new(), |c| format!(
+                        "; LAMMPS got as little as {c:.0} % of a core on this shared machine"
+                    )),
                     r.sim_time_s,
                     if r.settled {
                         "settled"
                     } else {
-                        "stopped at the CPU-time cap, not settled: its packing fraction, overlaps and residual describe grains still falling"
+                        "stopped at the wall-clock cap, not settled: its packing fraction, overlaps and residual describe grains still moving"
                     },
                     r.ke_over_mgd,
                     r.ke_tol,
@@ -1429,17 +1689,386 @@ pub fn write_table3_csv(rows: &[Table3Row], w: &mut dyn Write) -> std::io::Resul
     Ok(())
 }
 
-/// Fig. 5 of the draft: distinct equilibria of one stage-1 packing. It needs
-/// [`crate::multistart::run`] on the bonded model, not wired in yet; this
-/// hook says so instead of drawing something else under the figure's name.
+/// One model's part of Fig. 5.
+#[derive(Debug, Clone)]
+pub struct Fig5Model {
+    /// The model.
+    pub model: Model,
+    /// The multistart study of the packing, or why it failed.
+    pub report: std::result::Result<MultistartReport, String>,
+    /// The same model over front seeds (same N).
+    pub seeds: Vec<RunRecord>,
+    /// Wall-clock time of the multistart study (s).
+    pub seconds: f64,
+}
+
+impl Fig5Model {
+    /// Packing fraction reached by each start that converged (an
+    /// equilibrium's value once per start that reached it).
+    pub fn start_fractions(&self) -> Vec<f64> {
+        self.report.as_ref().map_or(Vec::new(), |r| {
+            r.equilibria
+                .iter()
+                .filter_map(|e| e.packing_fraction.map(|p| (p, e.starts)))
+                .flat_map(|(p, k)| std::iter::repeat_n(p, k))
+                .collect()
+        })
+    }
+    /// Packing fraction of each front seed whose stage 2 converged.
+    pub fn seed_fractions(&self) -> Vec<f64> {
+        self.seeds
+            .iter()
+            .filter(|r| r.status == "converged")
+            .filter_map(|r| r.packing_fraction)
+            .collect()
+    }
+}
+
+/// Fig. 5: distinct equilibria of one stage-1 packing, per model.
+#[derive(Debug, Clone)]
+pub struct Fig5 {
+    /// Disks of the packing.
+    pub n: usize,
+    /// Its packing fraction (stage 1).
+    pub stage1_fraction: Option<f64>,
+    /// Per model: bonded, contact, frictional.
+    pub models: Vec<Fig5Model>,
+    /// Pictures written.
+    pub figures: Vec<Figure>,
+}
+
+/// Runs Fig. 5: the stage-1 packing of `ts.fig5.n` disks (seed `ts.seed`)
+/// solved from `ts.fig5.starts` starts with each model
+/// ([`crate::multistart::run`]), the same model over `ts.fig5.seeds` front
+/// seeds, and one picture per model of its distinct equilibria
+/// (`figures/fig5-<model>.svg`) drawn over the packing.
 ///
 /// # Errors
-/// Always, until it is wired to `multistart`.
-pub fn figure5_distinct_equilibria(_settings: &GenerateSettings) -> Result<Vec<Bed>> {
-    Err(Error::setting(
-        "figure 5",
-        "needs the distinct equilibria of `granpack multistart`, not wired into `tables` yet",
-    ))
+/// Stage-1 failures or unwritable files; a model's failure is kept in its
+/// [`Fig5Model::report`].
+pub fn figure5(ts: &TablesSettings) -> Result<Fig5> {
+    let f = &ts.fig5;
+    let packing =
+        crate::pipeline::stage1(&bed_settings(f.n, DistKind::Normal, ts.seed, Model::None))?;
+    let dir = ts.out.join("figures");
+    let mut models = Vec::new();
+    let mut figures = Vec::new();
+    for (model, starts) in [Model::Bonded, Model::Contact, Model::Frictional]
+        .into_iter()
+        .zip(f.starts)
+    {
+        let settings = MultistartSettings {
+            starts,
+            amplitude: f.amplitude,
+            seed: ts.seed,
+            equilibrium: EquilibriumSettings {
+                model,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        let report = crate::multistart::run(&packing, &settings).map_err(|e| e.to_string());
+        let seconds = t0.elapsed().as_secs_f64();
+        let seeds = crate::ensemble::run(
+            &bed_settings(f.n, DistKind::Normal, ts.seed, model),
+            f.seeds,
+            Shard::ALL,
+            true,
+            &|| {},
+        )?;
+        if let Ok(r) = &report
+            && !r.beds.is_empty()
+        {
+            let shown = r.beds.len().min(6);
+            let panels: Vec<Panel> = r
+                .equilibria
+                .iter()
+                .zip(&r.beds)
+                .take(shown)
+                .enumerate()
+                .map(|(k, (e, b))| Panel {
+                    bed: b,
+                    reference: &packing,
+                    caption: format!(
+                        "#{k}: {} of {} starts, E = {:.4e} J, phi = {}, min {}",
+                        e.starts,
+                        r.starts,
+                        e.energy,
+                        e.packing_fraction
+                            .map_or("n/a".into(), |p| format!("{p:.4}")),
+                        e.minimum.map_or("?", |m| if m { "yes" } else { "no" })
+                    ),
+                })
+                .collect();
+            let file = format!("fig5-{}.svg", model.name());
+            let title = format!(
+                "Fig. 5 ({} model): {} distinct equilibria of one {}-disk packing from {} starts{}",
+                model.name(),
+                r.equilibria.len(),
+                f.n,
+                r.starts,
+                if shown < r.beds.len() {
+                    format!(", the {shown} most visited shown")
+                } else {
+                    String::new()
+                }
+            );
+            let opt = SvgOptions {
+                title: title.clone(),
+                width_px: 360.0,
+                ..SvgOptions::default()
+            };
+            write_atomic(&dir.join(&file), |w| {
+                crate::io::svg::write_panels(&panels, 3, &opt, w)
+            })?;
+            figures.push(Figure {
+                file,
+                caption: format!(
+                    "{title}; grey outlines: the stage-1 packing; colour: distance of each disk from its stage-1 position"
+                ),
+            });
+        }
+        models.push(Fig5Model {
+            model,
+            report,
+            seeds,
+            seconds,
+        });
+    }
+    Ok(Fig5 {
+        n: f.n,
+        stage1_fraction: packing.metrics.packing_fraction,
+        models,
+        figures,
+    })
+}
+
+fn spread(v: &[f64]) -> String {
+    match Summary::of(v) {
+        Some(s) if s.count >= 2 => format!(
+            "{:.4} +- {:.2e} [{:.4}, {:.4}] (n = {})",
+            s.mean, s.sd, s.min, s.max, s.count
+        ),
+        Some(s) => format!("{:.4} (n = 1)", s.mean),
+        None => "n/a".into(),
+    }
+}
+
+/// Writes the Fig. 5 tables as Markdown: the distinct equilibria of each
+/// model, then the packing-fraction spread across starts vs across seeds.
+pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "**Fig. 5 data.** One stage-1 packing of {} disks (normal radii on [40, 400] um, stage-1 packing fraction {}), relaxed from many starts with each model (`granpack multistart`: random displacements of every disk, and for `bonded` also the mirrored root of one disk's placement; frictional starts are its solver routes, its problem being posed on the packing). Starts whose result is within 1e-6 mean radii of each other are one equilibrium; a start that does not reach the residual tolerance 1e-9 counts in no equilibrium.\n",
+        f.n,
+        f.stage1_fraction
+            .map_or("n/a (bed too small for the window)".into(), |p| format!(
+                "{p:.4}"
+            ))
+    )?;
+    writeln!(
+        w,
+        "| model | # | starts reaching it | energy (J) | packing fraction | max residual | minimum (Hessian pos. def.) | max disk displacement / r | solver status |"
+    )?;
+    writeln!(w, "|---|---|---|---|---|---|---|---|---|")?;
+    for m in &f.models {
+        match &m.report {
+            Ok(r) if r.equilibria.is_empty() => writeln!(
+                w,
+                "| {} | - | none of {} ({} not converged, {} failed) | | | | | | |",
+                m.model.name(),
+                r.starts,
+                r.unconverged,
+                r.failed
+            )?,
+            Ok(r) => {
+                for (k, e) in r.equilibria.iter().enumerate() {
+                    writeln!(
+                        w,
+                        "| {} | {k} | {} of {} | {:.6e} | {} | {:.1e} | {} | {:.2e} | {} |",
+                        m.model.name(),
+                        e.starts,
+                        r.starts,
+                        e.energy,
+                        e.packing_fraction
+                            .map_or("n/a".into(), |p| format!("{p:.5}")),
+                        e.max_residual,
+                        e.minimum
+                            .map_or("not reported", |x| if x { "yes" } else { "no" }),
+                        e.max_displacement_over_r,
+                        e.status
+                    )?;
+                }
+            }
+            Err(e) => writeln!(w, "| {} | - | error: {e} | | | | | | |", m.model.name())?,
+        }
+    }
+    writeln!(
+        w,
+        "\nPacking fraction across starts (one packing) vs across front seeds (same model, same N; runs whose stage 2 converged): mean +- sd [min, max].\n"
+    )?;
+    writeln!(
+        w,
+        "| model | starts | converged / not converged / failed | distinct equilibria | across starts | across seeds | seeds converged | multistart time (s) |"
+    )?;
+    writeln!(w, "|---|---|---|---|---|---|---|---|")?;
+    for m in &f.models {
+        let (starts, counts, distinct) = match &m.report {
+            Ok(r) => (
+                r.starts.to_string(),
+                format!(
+                    "{} / {} / {}",
+                    r.starts - r.unconverged - r.failed,
+                    r.unconverged,
+                    r.failed
+                ),
+                r.equilibria.len().to_string(),
+            ),
+            Err(e) => ("-".into(), format!("error: {e}"), "-".into()),
+        };
+        let conv = m.seeds.iter().filter(|r| r.status == "converged").count();
+        writeln!(
+            w,
+            "| {} | {starts} | {counts} | {distinct} | {} | {} | {conv} of {} | {:.1} |",
+            m.model.name(),
+            spread(&m.start_fractions()),
+            spread(&m.seed_fractions()),
+            m.seeds.len(),
+            m.seconds
+        )?;
+    }
+    Ok(())
+}
+
+/// Writes the Fig. 5 equilibria as CSV (one row per distinct equilibrium).
+pub fn write_fig5_csv(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "model,equilibrium,starts_reaching,starts,unconverged,failed,energy_j,packing_fraction,max_residual,minimum,max_displacement_over_r,status"
+    )?;
+    for m in &f.models {
+        if let Ok(r) = &m.report {
+            for (k, e) in r.equilibria.iter().enumerate() {
+                writeln!(
+                    w,
+                    "{},{k},{},{},{},{},{:?},{},{:?},{},{:?},{}",
+                    m.model.name(),
+                    e.starts,
+                    r.starts,
+                    r.unconverged,
+                    r.failed,
+                    e.energy,
+                    e.packing_fraction
+                        .map_or(String::new(), |p| format!("{p:?}")),
+                    e.max_residual,
+                    e.minimum.map_or(String::new(), |x| x.to_string()),
+                    e.max_displacement_over_r,
+                    e.status
+                )?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The multiplicity findings in words, each one read off the measurements.
+fn write_fig5_findings(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
+    for m in &f.models {
+        let Ok(r) = &m.report else {
+            writeln!(w, "- `{}`: the study failed.", m.model.name())?;
+            continue;
+        };
+        let conv = r.starts - r.unconverged - r.failed;
+        let d = r.equilibria.len();
+        let minima = r
+            .equilibria
+            .iter()
+            .filter(|e| e.minimum == Some(true))
+            .count();
+        let saddles = r
+            .equilibria
+            .iter()
+            .filter(|e| e.minimum == Some(false))
+            .count();
+        let e_range = r
+            .equilibria
+            .iter()
+            .map(|e| e.energy)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), e| {
+                (a.min(e), b.max(e))
+            });
+        let what = match m.model {
+            Model::Frictional => {
+                if d == 1 && conv == r.starts {
+                    "one equilibrium, reached by every route: consistent with a strictly convex problem (unique forces)".to_string()
+                } else if d <= 1 {
+                    format!("{d} equilibrium from {conv} converged routes")
+                } else {
+                    format!(
+                        "{d} distinct results: NOT the single equilibrium a strictly convex problem implies (check the routes' tolerances)"
+                    )
+                }
+            }
+            _ if d == 0 => format!(
+                "no start reached the residual tolerance ({} not converged, {} failed), so this run says nothing about its multiplicity",
+                r.unconverged, r.failed
+            ),
+            _ if d == 1 => format!(
+                "one equilibrium from {conv} converged starts: no multiplicity seen at this size and amplitude"
+            ),
+            _ => format!(
+                "{d} distinct equilibria from {conv} converged starts ({minima} minima, {saddles} not minima, {} not classified), energies {:.4e} to {:.4e} J",
+                d - minima - saddles,
+                e_range.0,
+                e_range.1
+            ),
+        };
+        let disp = r
+            .equilibria
+            .iter()
+            .map(|e| e.max_displacement_over_r)
+            .fold(0.0, f64::max);
+        writeln!(
+            w,
+            "- `{}`: {} of {} starts converged; {what}. Largest disk displacement from the packing {:.2e} r{}.",
+            m.model.name(),
+            conv,
+            r.starts,
+            disp,
+            if disp > 1.0 {
+                " (the equilibrium is not near the packing: disks moved by more than a radius)"
+            } else {
+                ""
+            }
+        )?;
+        let (a, b) = (
+            Summary::of(&m.start_fractions()),
+            Summary::of(&m.seed_fractions()),
+        );
+        match (a, b) {
+            (Some(a), Some(b)) if a.count >= 2 && b.count >= 2 => writeln!(
+                w,
+                "  Packing fraction: sd {:.2e} across {} converged starts vs {:.2e} across {} front seeds ({}).",
+                a.sd,
+                a.count,
+                b.sd,
+                b.count,
+                if a.sd < b.sd {
+                    "the choice of equilibrium moves it less than the packing does"
+                } else {
+                    "the choice of equilibrium moves it as much as or more than the packing does"
+                }
+            )?,
+            (a, b) => writeln!(
+                w,
+                "  Packing fraction spread not comparable here: {} values across starts, {} across seeds (need two of each; the interior window needs a bed of a few hundred disks).",
+                a.map_or(0, |s| s.count),
+                b.map_or(0, |s| s.count)
+            )?,
+        }
+    }
+    Ok(())
 }
 
 /// A figure written, with what it shows.
@@ -1626,6 +2255,8 @@ pub struct Report {
     pub table2: Vec<Table2Row>,
     /// Table 3.
     pub table3: Vec<Table3Row>,
+    /// Fig. 5's measurements.
+    pub fig5: Fig5,
     /// Figures written.
     pub figures: Vec<Figure>,
     /// Files written, relative to the output directory.
@@ -1674,11 +2305,12 @@ pub fn run(ts: &TablesSettings, log: &mut dyn FnMut(&str)) -> Result<Report> {
         ts.repeats,
         ts.repeats2,
         ts.scaling_budget_s,
+        ts.exe.as_deref(),
     );
     let dem = match &ts.dem {
         Some(d) => {
             log(&format!(
-                "table 1: LAMMPS pour of {} disks (CPU cap {:.0} s)",
+                "table 1: LAMMPS pour of {} disks (time cap {:.0} s)",
                 d.n, d.cap_s
             ));
             let work = ts.out.join("dem");
@@ -1734,15 +2366,25 @@ pub fn run(ts: &TablesSettings, log: &mut dyn FnMut(&str)) -> Result<Report> {
     put("tables/table3.md", &|w| write_table3_md(&t3, ts.n, w))?;
     put("tables/table3.csv", &|w| write_table3_csv(&t3, w))?;
 
+    log(&format!(
+        "figure 5: multistart of one {}-disk packing, starts {:?} (bonded, contact, frictional), {} seeds",
+        ts.fig5.n, ts.fig5.starts, ts.fig5.seeds
+    ));
+    let fig5 = figure5(ts)?;
+    put("tables/fig5.md", &|w| write_fig5_md(&fig5, w))?;
+    put("tables/fig5.csv", &|w| write_fig5_csv(&fig5, w))?;
+
     log("figures");
     let t1_bed = report_bed(&t1);
-    let figures = figures(ts, &t2, width, t1_bed.as_ref())?;
+    let mut figures = figures(ts, &t2, width, t1_bed.as_ref())?;
+    figures.extend(fig5.figures.iter().cloned());
     files.extend(figures.iter().map(|f| format!("figures/{}", f.file)));
 
     let mut report = Report {
         table1: t1,
         table2: t2,
         table3: t3,
+        fig5,
         figures,
         files,
         seconds: 0.0,
@@ -1816,7 +2458,7 @@ pub fn write_readme(ts: &TablesSettings, r: &Report, w: &mut dyn Write) -> std::
     include(w, &|w| r.table1.write_md("", w))?;
     writeln!(
         w,
-        "\nDifferences from the draft: the draft's DEM (\"cooling\") time is a bound (>3600 s); here the DEM is a LAMMPS pour-and-settle of the very same radii in the same container, stopped when KE/N < 1e-8 m g d (mean m, mean d) or at a CPU-time cap, with its packing fraction measured by granpack on the final positions. The complexity row is measured (slope of ln t against ln N over the sizes in `tables/scaling.csv`), not asserted.\n"
+        "\nDifferences from the draft: the draft's DEM (\"cooling\") time is a bound (>3600 s); here the DEM is a LAMMPS pour-and-settle of the very same radii in the same container, stopped when KE/N < 1e-8 m g d (mean m, mean d) or at a time cap, with its packing fraction measured by granpack on the final positions. The complexity row is measured (slope of ln t against ln N over the sizes in `tables/scaling.csv`), not asserted.\n"
     )?;
     writeln!(w, "## Table 2: size distributions\n")?;
     include(w, &|w| write_table2_md(&r.table2, ts.n, w))?;
@@ -1844,14 +2486,21 @@ pub fn write_readme(ts: &TablesSettings, r: &Report, w: &mut dyn Write) -> std::
         )?,
         None => writeln!(w, "\nNo stage-2 values to fit.\n")?,
     }
+    writeln!(w, "## Fig. 5: distinct equilibria of one packing\n")?;
+    include(w, &|w| write_fig5_md(&r.fig5, w))?;
+    writeln!(
+        w,
+        "\nFindings (each sentence is generated from the numbers above):\n"
+    )?;
+    include(w, &|w| write_fig5_findings(&r.fig5, w))?;
+    writeln!(
+        w,
+        "\nThe draft's Fig. 5 shows different equilibria of its eq. (1) (here `bonded`); the pictures are `figures/fig5-*.svg`. Per-equilibrium values: `tables/fig5.csv`. The same study on any bed: `granpack generate --model none --out s1.json` then `granpack multistart s1.json --model bonded --starts K`.\n"
+    )?;
     writeln!(w, "## Figures\n")?;
     for f in &r.figures {
         writeln!(w, "- `figures/{}`: {}", f.file, f.caption)?;
     }
-    writeln!(
-        w,
-        "- Fig. 5 of the draft (distinct equilibria of one packing) is **not drawn** by `tables`: it needs the distinct equilibria of `granpack multistart` (bonded model, the draft's eq. (1)), which is not wired into `tables` yet (hook: `granpack::paper::figure5_distinct_equilibria`). Meanwhile: `granpack generate --model none --out s1.json` then `granpack multistart s1.json`."
-    )?;
     writeln!(w, "\n## Files\n")?;
     for f in &r.files {
         writeln!(w, "- `{f}`")?;

@@ -63,6 +63,9 @@ fn quick_tables_write_every_file_with_plausible_content() {
         "tables/table3.md",
         "tables/table3.csv",
         "tables/scaling.csv",
+        "tables/fig5.md",
+        "tables/fig5.csv",
+        "figures/fig5-frictional.svg",
         "figures/fig4a-normal.svg",
         "figures/fig4b-bernoulli.svg",
         "figures/fig4c-exponential.svg",
@@ -162,17 +165,50 @@ fn quick_tables_write_every_file_with_plausible_content() {
         assert!(slope < -0.8 && slope > -1.2, "overlap ~ k_n^{slope}");
     }
 
+    // Fig. 5: every model was studied; every listed equilibrium is balanced
+    // and was reached by at least one start; frictional has exactly one.
+    let f5 = csv(&out.join("tables/fig5.csv"));
+    for model in ["bonded", "contact", "frictional"] {
+        let md = std::fs::read_to_string(out.join("tables/fig5.md")).unwrap();
+        assert!(
+            md.contains(&format!("| {model} |")),
+            "fig5.md lacks {model}"
+        );
+    }
+    for r in &f5 {
+        assert!(num(&r["max_residual"]).unwrap() <= 1e-9, "{r:?}");
+        assert!(num(&r["starts_reaching"]).unwrap() >= 1.0, "{r:?}");
+    }
+    let friction: Vec<_> = f5.iter().filter(|r| r["model"] == "frictional").collect();
+    assert_eq!(friction.len(), 1, "{friction:?}");
+    assert_eq!(friction[0]["starts_reaching"], friction[0]["starts"]);
+    let svg = std::fs::read_to_string(out.join("figures/fig5-frictional.svg")).unwrap();
+    // The packing's outlines and the equilibrium's disks.
+    let n5 = 20;
+    assert_eq!(svg.matches("<circle").count(), 2 * n5, "panel circles");
+
+    // Scaling: every size has a stage-1 time; a stage-2 cell is a time or says why not.
+    for p in csv(&out.join("tables/scaling.csv")) {
+        assert!(num(&p["time_stage1_s"]).unwrap() > 0.0);
+        assert!(
+            num(&p["time_total_s"]).is_some() || !p["status"].is_empty(),
+            "{p:?}"
+        );
+    }
+
     let readme = std::fs::read_to_string(out.join("README.md")).unwrap();
     for needle in [
         "tables --quick",
         "solid area fraction",
         "isostatic",
-        "Fig. 5",
+        "Fig. 5: distinct equilibria",
+        "Packing fraction across starts",
         "multistart",
         "Table 3",
     ] {
         assert!(readme.contains(needle), "README lacks {needle:?}");
     }
+    assert!(!readme.contains("not drawn"), "Fig. 5 is drawn now");
 }
 
 #[test]
@@ -228,6 +264,9 @@ fn lammps_deck_uses_the_beds_material_and_walls() {
         "fix twod all enforce2d",
         "fix grav all gravity 9.8 vector 0 -1 0",
         "v_over > 0.5",
+        "fix drag all viscous",
+        "\nrun 100000",
+        "unfix drag\nunfix settle\nunfix cap\nrun 0\nwrite_dump",
     ] {
         assert!(deck.contains(needle), "deck lacks {needle:?}:\n{deck}");
     }
@@ -235,6 +274,55 @@ fn lammps_deck_uses_the_beds_material_and_walls() {
     let data = paper::lammps_data(&bed, &start, 2.0);
     assert!(data.contains("50 atoms") && data.contains("Atoms # sphere"));
     assert_eq!(data.lines().filter(|l| l.ends_with(" 0.0")).count(), 50);
+    // One atom type per mass class; the deck scales the drag of each.
+    let (types, masses) = paper::mass_classes(&bed, 16);
+    assert!(data.contains(&format!("{} atom types", masses.len())));
+    assert_eq!(
+        deck.matches(" scale ").count(),
+        2 * masses.len(),
+        "a drag scale per class"
+    );
+    for (d, t) in bed.disks.iter().zip(&types) {
+        // The class's mass is within one bin of the disk's own.
+        let ratio = d.m / masses[t - 1];
+        let bin = (masses[masses.len() - 1] / masses[0]).powf(1.0 / (masses.len() - 1) as f64);
+        assert!(ratio <= bin.sqrt() * 1.000001 && ratio >= 1.0 / bin.sqrt() / 1.000001);
+    }
+}
+
+#[test]
+fn pour_start_is_loose_inside_the_box_and_without_overlaps() {
+    let s = paper::bed_settings(
+        1000,
+        granpack::sizes::DistKind::Normal,
+        1,
+        granpack::Model::None,
+    );
+    let (bed, _) = granpack::pipeline::generate(&s, false).unwrap();
+    let radii: Vec<f64> = bed.disks.iter().map(|d| d.r).collect();
+    let w = bed.container.width;
+    let (p, top) = paper::pour_start(&radii, w, 0.05);
+    assert_eq!(p.len(), radii.len());
+    for (i, (a, ra)) in p.iter().zip(&radii).enumerate() {
+        assert!(
+            a[0] >= *ra && a[0] <= w - ra && a[1] >= *ra,
+            "disk {i} outside"
+        );
+        for (b, rb) in p[..i].iter().zip(&radii) {
+            let d = (a[0] - b[0]).hypot(a[1] - b[1]);
+            assert!(d >= ra + rb, "disks {i} overlap");
+        }
+    }
+    // Loose but not far from a bed: the start's solid fraction is well
+    // below the stage-1 bed's and its top below twice the bed's height.
+    let area: f64 = radii.iter().map(|r| std::f64::consts::PI * r * r).sum();
+    let fraction = area / (w * top);
+    let bed_top = bed.disks.iter().map(|d| d.y + d.r).fold(0.0, f64::max);
+    assert!(
+        fraction > 0.4 && fraction < 0.75,
+        "start fraction {fraction}"
+    );
+    assert!(top > bed_top && top < 2.0 * bed_top, "{top} vs {bed_top}");
 }
 
 #[test]
@@ -253,7 +341,7 @@ fn dem_column_runs_where_lammps_is_installed() {
     let dem = paper::DemSettings {
         lmp,
         n: 20,
-        cap_s: 4.0,
+        cap_s: 60.0,
         ke_tol: 1e-8,
         reuse: false,
     };
@@ -261,7 +349,14 @@ fn dem_column_runs_where_lammps_is_installed() {
     assert_eq!(r.n, 20);
     assert_eq!(r.lost, 0);
     assert!(r.steps > 0 && r.sim_time_s > 0.0 && r.dt > 0.0);
-    assert!(r.wall_s < 4.0 * 1.5 + 60.0);
+    assert!(r.wall_s < 60.0 * 1.5 + 60.0);
+    // Twenty grains settle well within the cap (KE/N < 1e-8 m g d).
+    eprintln!(
+        "20-disk pour: settled {}, {:.1} s, {} steps, residual {:.2e}, KE/N {:.2e} m g d",
+        r.settled, r.wall_s, r.steps, r.max_residual, r.ke_over_mgd
+    );
+    assert!(r.settled, "{r:?}");
+    assert!(r.ke_over_mgd < 1e-8);
     // Same radii as granpack's bed of the same seed; every grain stays in the box.
     let (bed, _) = granpack::pipeline::generate(&s, false).unwrap();
     for (a, b) in r.bed.disks.iter().zip(&bed.disks) {
@@ -269,4 +364,57 @@ fn dem_column_runs_where_lammps_is_installed() {
         assert!(a.x > 0.0 && a.x < bed.container.width && a.y > 0.0);
     }
     assert!(dir.join("in.pour").is_file() && dir.join("dem.log").is_file());
+}
+
+/// The complexity sweep at full size (N = 1e3, 1e4, 1e5), each default
+/// pipeline run a child `generate` capped at 300 s: every size gets a
+/// stage-1 time, and a stage-2 cell that is a time or says why not.
+/// Slow (up to ~10 min): `cargo test --release --test paper -- --ignored`.
+#[test]
+#[ignore]
+fn full_scaling_sweep_is_capped_per_size() {
+    let exe = PathBuf::from(env!("CARGO_BIN_EXE_granpack"));
+    let t0 = std::time::Instant::now();
+    let pts = paper::scaling(&[1000, 10_000, 100_000], 1, 3, 1, 300.0, Some(&exe));
+    let secs = t0.elapsed().as_secs_f64();
+    for p in &pts {
+        eprintln!(
+            "N = {}: stage 1 {:.4} s, total {:?}, phi {:?}, {}",
+            p.n, p.t1, p.total, p.packing_fraction, p.status
+        );
+        assert!(p.t1 > 0.0);
+        assert!(p.total.is_ok() || !p.status.is_empty());
+    }
+    // Three capped runs at most, plus stage 1 and process start-up.
+    assert!(secs < 3.0 * 300.0 + 120.0, "{secs} s");
+    let aft: Vec<(usize, f64)> = pts.iter().map(|p| (p.n, p.t1)).collect();
+    let (a, lo, hi) = paper::fit_exponent(&aft).unwrap();
+    eprintln!("stage-1 exponent {a:.3} over N = {lo}..{hi}");
+    assert!(a > 0.8 && a < 1.6, "stage-1 exponent {a}");
+}
+
+/// Fig. 5 at full size (the paper run's settings), for timing and a look.
+/// Slow (several minutes): `cargo test --release --test paper -- --ignored`.
+#[test]
+#[ignore]
+fn full_figure5_runs_every_model() {
+    let dir = tempdir("fig5");
+    std::fs::create_dir_all(dir.join("figures")).unwrap();
+    let ts = paper::TablesSettings::full(dir.clone());
+    let t0 = std::time::Instant::now();
+    let f = paper::figure5(&ts).unwrap();
+    let mut md = Vec::new();
+    paper::write_fig5_md(&f, &mut md).unwrap();
+    eprintln!(
+        "{}\n{:.0} s",
+        String::from_utf8_lossy(&md),
+        t0.elapsed().as_secs_f64()
+    );
+    assert_eq!(f.models.len(), 3);
+    let fric = f
+        .models
+        .iter()
+        .find(|m| m.model == granpack::Model::Frictional);
+    let r = fric.unwrap().report.as_ref().unwrap();
+    assert_eq!(r.equilibria.len(), 1, "{:?}", r.equilibria);
 }
