@@ -418,10 +418,10 @@ fn run_capped(
 /// size of `ns`. With `exe`, each pipeline run is a child `generate` killed
 /// at `budget_s` (the cell then says so, and larger sizes are skipped); a
 /// point whose time, extrapolated from the previous one with the exponent
-/// measured between the last two points (2.3, the reference solver's,
-/// before there are two; clamped to [1, 3]), would exceed twice the cap is
-/// skipped and says so. Without `exe` (in process, no way to stop a solve)
-/// the skip threshold is the cap itself.
+/// measured between the last two points (clamped to [1, 3]), would exceed
+/// five times the cap is skipped and says so. Without `exe` (in process, no
+/// way to stop a solve) the threshold is the cap itself, and before two
+/// points the exponent is 2.3 (the reference solver's).
 pub fn scaling(
     ns: &[usize],
     seed: u64,
@@ -433,8 +433,11 @@ pub fn scaling(
     let mut out: Vec<ScalingPoint> = Vec::new();
     let mut done: Vec<(usize, f64)> = Vec::new();
     let mut stage2_dead: Option<String> = None;
+    // In process a solve cannot be stopped, so a point predicted past the
+    // cap is skipped; a capped child only when the exponent measured
+    // between two earlier sizes predicts five times the cap.
     let threshold = if exe.is_some() {
-        2.0 * budget_s
+        5.0 * budget_s
     } else {
         budget_s
     };
@@ -450,6 +453,7 @@ pub fn scaling(
         };
         let predicted = done
             .last()
+            .filter(|_| exe.is_none() || done.len() >= 2)
             .map(|&(m, t)| t * (n as f64 / m as f64).powf(exponent));
         let reps2 = if n <= 3000 { repeats2.max(1) } else { 1 };
         let (total, phi, status) = if let Some(why) = &stage2_dead {
@@ -705,24 +709,25 @@ compute ke all ke\n\
 compute rot all erotate/sphere\n\
 variable kepn equal (c_ke+c_rot)/atoms\n\
 variable crit equal v_kepn/{ke_ref:?}+(time<{t_gate:?})\n\
-variable over equal cpu>{cap_s:?}\n\
 thermo_style custom step time c_ke c_rot v_kepn atoms cpu\n\
 thermo_modify lost ignore norm no flush yes\n\
 thermo 20000\n\
-fix cap all halt 500 v_over > 0.5 error continue\n\
+# one wall-clock cap over both runs (a run's cpu restarts at 0)\n\
+timer timeout {cap:.0} every 500\n\
 run {pour_steps}\n\
 # settle: tau = {tau2:?} s until KE/N < ke_ref (or the time cap)\n\
 unfix drag\n\
 fix drag all viscous {drag2}\n\
 fix settle all halt 500 v_crit < 1.0 error continue\n\
 run 2000000000\n\
-print \"GRANPACK_END $(step) $(time:%.10e) $(v_kepn:%.10e) $(atoms)\"\n\
+timer timeout off\n\
 unfix drag\n\
 unfix settle\n\
-unfix cap\n\
 run 0\n\
+print \"GRANPACK_END $(step) $(time:%.10e) $(v_kepn:%.10e) $(atoms)\"\n\
 write_dump all custom dem.dump id radius mass x y vx vy fx fy tqz modify sort id format float %.17g\n",
         g = m.g,
+        cap = cap_s.ceil().max(1.0),
         tau1 = DEM_DRAG_TAU[0],
         tau2 = DEM_DRAG_TAU[1],
         drag1 = drag(DEM_DRAG_TAU[0]),
@@ -1803,9 +1808,14 @@ pub fn figure5(ts: &TablesSettings) -> Result<Fig5> {
                 .collect();
             let file = format!("fig5-{}.svg", model.name());
             let title = format!(
-                "Fig. 5 ({} model): {} distinct equilibria of one {}-disk packing from {} starts{}",
+                "Fig. 5 ({} model): {} distinct {} of one {}-disk packing from {} starts{}",
                 model.name(),
                 r.equilibria.len(),
+                if r.equilibria.len() == 1 {
+                    "equilibrium"
+                } else {
+                    "equilibria"
+                },
                 f.n,
                 r.starts,
                 if shown < r.beds.len() {

@@ -263,10 +263,11 @@ fn lammps_deck_uses_the_beds_material_and_walls() {
         "yplane 0.0 NULL",
         "fix twod all enforce2d",
         "fix grav all gravity 9.8 vector 0 -1 0",
-        "v_over > 0.5",
+        "timer timeout 30 every 500",
         "fix drag all viscous",
         "\nrun 100000",
-        "unfix drag\nunfix settle\nunfix cap\nrun 0\nwrite_dump",
+        "timer timeout off\n",
+        "unfix drag\nunfix settle\nrun 0\nprint",
     ] {
         assert!(deck.contains(needle), "deck lacks {needle:?}:\n{deck}");
     }

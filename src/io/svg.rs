@@ -191,8 +191,10 @@ pub fn write_panels(
     let title_h = if opt.title.is_empty() { 0.0 } else { 24.0 };
     let caption_h = 32.0;
     let (cell_w, cell_h) = (opt.width_px + 2.0 * margin, top * scale * 1.05 + caption_h);
+    // Wide enough for the title and the colour legend (~6.5 px a character).
+    let text_w = 6.5 * opt.title.len().max(95) as f64 + 2.0 * margin;
     let (pw, ph) = (
-        columns as f64 * cell_w,
+        (columns as f64 * cell_w).max(text_w),
         title_h + rows as f64 * cell_h + 2.0 * margin + 16.0,
     );
     let distance = |p: &Panel, k: usize| {
