@@ -1,6 +1,6 @@
 //! Command-line arguments (clap derive) and their one conversion into library settings.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
@@ -246,16 +246,17 @@ pub struct TablesArgs {
     /// Disks of the DEM pour [default: as Table 1's bed].
     #[arg(long)]
     pub dem_n: Option<usize>,
-    /// CPU-time cap of the DEM run in seconds [default: 300].
+    /// Time cap of the DEM run in seconds (LAMMPS elapsed time) [default: 300].
     #[arg(long, default_value_t = 300.0)]
     pub dem_cap: f64,
     /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).
     #[arg(long)]
     pub reuse_dem: bool,
-    /// Largest bed of the complexity fit [default: 100000; quick 2000].
+    /// Largest bed of the complexity fit (sizes 1e3, 1e4, 1e5) [default: 100000; quick 2000].
     #[arg(long)]
     pub max_n: Option<usize>,
-    /// Skip a stage-2 scaling point predicted to take longer than this (s).
+    /// Time cap (s) of each stage-1 + stage-2 scaling point: a run is stopped there and the
+    /// table says so [default: 300; quick 5].
     #[arg(long)]
     pub scaling_budget: Option<f64>,
 }
@@ -501,6 +502,29 @@ impl BedArgs {
             });
         }
         Ok(s)
+    }
+}
+
+/// Every file `generate` writes for one `--out` path, as `write_bed` names
+/// them: `.data` and `.in` both give the LAMMPS pair (`<stem>.data`,
+/// `<stem>.in`), a `.csv` also gets `<stem>-contacts.csv` beside it.
+pub fn files_written(path: &Path) -> Vec<PathBuf> {
+    match granpack::io::Format::from_path(path) {
+        Ok(granpack::io::Format::LammpsData | granpack::io::Format::LammpsInput) => {
+            let (data, deck) = granpack::io::lammps_pair(path);
+            vec![data, deck]
+        }
+        Ok(granpack::io::Format::Csv) => {
+            let stem = path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            vec![
+                path.to_path_buf(),
+                path.with_file_name(format!("{stem}-contacts.csv")),
+            ]
+        }
+        _ => vec![path.to_path_buf()],
     }
 }
 
