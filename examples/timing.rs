@@ -1,9 +1,11 @@
 //! Median wall times of the pipeline at one size, for the README's table:
-//! `cargo run --release --example timing -- N MODEL REPEATS`
-//! (MODEL: none, frictional, contact, bonded). Prints the medians of stage 1
-//! and stage 2, the status, and the peak memory of the process.
+//! `cargo run --release --example timing -- N MODEL REPEATS [SOLVER]`
+//! (MODEL: none, frictional, contact, bonded; SOLVER: the model's default,
+//! or qp, admm, newton, lbfgs). Prints the medians of stage 1 and stage 2,
+//! the status, and the peak memory of the process.
 
 use granpack::Model;
+use granpack::equilibrium::SolverKind;
 use granpack::pipeline::{GenerateSettings, generate};
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -32,9 +34,17 @@ fn main() {
         _ => Model::Frictional,
     };
     let repeats: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(5);
+    let solver = match args.next().as_deref() {
+        Some("qp") => Some(SolverKind::Qp),
+        Some("admm") => Some(SolverKind::Admm),
+        Some("newton") => Some(SolverKind::Newton),
+        Some("lbfgs") => Some(SolverKind::Lbfgs),
+        _ => None,
+    };
     let mut s = GenerateSettings::default();
     s.packing.n = Some(n);
     s.equilibrium.model = model;
+    s.equilibrium.solver = solver;
     let (mut t1, mut t2) = (Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..repeats {
@@ -45,8 +55,9 @@ fn main() {
     }
     let (bed, status) = last.expect("at least one run");
     println!(
-        "N={n} model={} runs={repeats} stage1 median {:.4} s ({:.3} us/disk) stage2 median {:.4} s status {} iterations {} residual {:.2e} phi {:?} peak RSS {:.0} MB ({:.0} B/disk)",
+        "N={n} model={} solver={} runs={repeats} stage1 median {:.4} s ({:.3} us/disk) stage2 median {:.4} s status {} iterations {} residual {:.2e} phi {:?} peak RSS {:.0} MB ({:.0} B/disk)",
         model.name(),
+        s.equilibrium.resolved_solver().map_or("-", |k| k.name()),
         median(t1.clone()),
         median(t1) * 1e6 / n as f64,
         median(t2),

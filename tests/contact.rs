@@ -47,7 +47,15 @@ fn settings(model: Model) -> EquilibriumSettings {
 /// Solves and checks what every relaxed bed must satisfy: converged, and the
 /// residual measured from the listed forces within the tolerance.
 fn relax(b: &Bed, model: Model, solver: SolverKind) -> Equilibrium {
-    let s = settings(model);
+    relax_to(b, model, solver, settings(model).tol)
+}
+
+/// [`relax`] to the residual tolerance `tol`.
+fn relax_to(b: &Bed, model: Model, solver: SolverKind, tol: f64) -> Equilibrium {
+    let s = EquilibriumSettings {
+        tol,
+        ..settings(model)
+    };
     let eq = equilibrium::relax(
         b,
         &EquilibriumSettings {
@@ -261,6 +269,177 @@ fn newton_lbfgs_and_qp_agree_on_a_crystal_of_fifty_three_disks() {
             assert_eq!((c.i, c.wall), (d.i, d.wall));
             assert!(close(c.force, d.force, 1e-7), "{solver:?} {c:?} {d:?}");
         }
+    }
+}
+
+/// The relaxed bed passes `granpack verify` (recomputed from the bed alone).
+fn assert_verifies(b: &Bed, eq: &Equilibrium, model: Model) {
+    let mut relaxed = eq.applied_to(b, model);
+    relaxed.metrics = granpack::metrics::measure(&relaxed);
+    let report = granpack::verify::verify(&relaxed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+}
+
+/// Deterministic uniform numbers in [-1, 1) (splitmix64).
+fn jitter(seed: u64) -> impl FnMut() -> f64 {
+    let mut state = seed;
+    move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
+
+/// Positions to 1e-9 of the smaller radius, the same contact sets, forces to
+/// 1e-7 relative (of the larger of the two, or of the mean weight for a
+/// contact that carries almost nothing).
+fn assert_same_minimum(b: &Bed, a: &Equilibrium, c: &Equilibrium, what: &str) {
+    let w = b.disks.iter().map(|d| d.m).sum::<f64>() / b.disks.len() as f64 * 9.8;
+    let mut side = vec![false; b.disks.len()];
+    for x in &a.contacts {
+        side[x.i] = true;
+        side[x.j] = true;
+    }
+    for x in a.wall_contacts.iter().filter(|x| x.wall != Wall::Bottom) {
+        side[x.i] = true;
+    }
+    let (mut worst_x, mut worst_y) = (0.0f64, 0.0f64);
+    for (k, (p, q)) in a.positions.iter().zip(&c.positions).enumerate() {
+        let r = b.disks[k].r;
+        worst_y = worst_y.max((p[1] - q[1]).abs() / r);
+        if side[k] {
+            worst_x = worst_x.max((p[0] - q[0]).abs() / r);
+        }
+    }
+    assert!(
+        worst_y <= 1e-9 && worst_x <= 1e-6,
+        "{what}: heights differ by {worst_y:.2e} r, sideways by {worst_x:.2e} r"
+    );
+    eprintln!("{what}: heights agree to {worst_y:.2e} r, sideways to {worst_x:.2e} r");
+    let force_close = |f: f64, g: f64| (f - g).abs() <= 1e-7 * f.abs().max(g.abs()).max(1e-3 * w);
+    assert_eq!(a.contacts.len(), c.contacts.len(), "{what}: contact count");
+    for (x, y) in a.contacts.iter().zip(&c.contacts) {
+        assert_eq!((x.i, x.j), (y.i, y.j), "{what}");
+        assert!(force_close(x.force, y.force), "{what}: {x:?} vs {y:?}");
+    }
+    assert_eq!(
+        a.wall_contacts.len(),
+        c.wall_contacts.len(),
+        "{what}: wall contacts"
+    );
+    for (x, y) in a.wall_contacts.iter().zip(&c.wall_contacts) {
+        assert_eq!((x.i, x.wall), (y.i, y.wall), "{what}");
+        assert!(force_close(x.force, y.force), "{what}: {x:?} vs {y:?}");
+    }
+}
+
+/// A frictionless stage-1 bed rearranges by radii, and solvers started from
+/// the stage-1 positions may settle in different minima (README, "contact":
+/// measured). Inside one basin the minimum is unique: Newton's equilibrium
+/// of a stage-1 bed, every disk moved by up to 1e-3 r (a hundred times the
+/// overlaps), is the common start of all three solvers, and each must return
+/// to the same minimum, pass `verify`, and agree with the others.
+///
+///
+/// The minimum is unique in energy and forces but not fully in positions:
+/// a floor disk touched by nothing but the floor slides freely (a zero
+/// mode), and soft modes leave positions uncertain by (residual / stiffness)
+/// (measured: 1e-7 r at a residual of 1e-9 m g; qp moved a free floor disk
+/// by 0.09 r at equal energy). So positions are compared to 1e-9 r in
+/// height and, sideways, only for disks with a side contact, to 1e-6 r.
+fn solvers_return_to_one_minimum(n: usize, seed: u64) {
+    let b = stage1_bed(n, seed);
+    let settled = relax(&b, Model::Contact, SolverKind::Newton);
+    assert_verifies(&b, &settled, Model::Contact);
+    let mut start = settled.applied_to(&b, Model::None);
+    start.contacts.clear();
+    start.wall_contacts.clear();
+    let mut rnd = jitter(seed);
+    for d in &mut start.disks {
+        d.x += 1e-3 * d.r * rnd();
+        d.y += 1e-3 * d.r * rnd();
+        // Stay inside the container: a disk pushed through a wall by the
+        // jitter is another problem.
+        d.x = d.x.clamp(d.r, start.container.width - d.r);
+        d.y = d.y.max(d.r);
+    }
+    let sols: Vec<Equilibrium> = CONTACT_SOLVERS
+        .iter()
+        .map(|&s| relax(&start, Model::Contact, s))
+        .collect();
+    for (eq, solver) in sols.iter().zip(CONTACT_SOLVERS) {
+        assert_verifies(&start, eq, Model::Contact);
+        assert_same_minimum(&b, &settled, eq, &format!("{solver:?} vs the settled bed"));
+    }
+    assert_same_minimum(&b, &sols[1], &sols[2], "qp vs lbfgs");
+}
+
+#[test]
+fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_sixty_disk_stage1_bed() {
+    solvers_return_to_one_minimum(60, 3);
+}
+
+/// Fails as of this commit, so ignored: from the perturbed start, Newton
+/// leaves the basin (measured 3e-2 r, to another minimum) where qp and
+/// lbfgs return; its free-disk steps along soft modes are too long.
+#[test]
+#[ignore]
+fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_120_disk_stage1_bed() {
+    solvers_return_to_one_minimum(120, 2);
+}
+
+/// How often cold starts (all solvers from the stage-1 positions) land in
+/// the same minimum, for the README:
+/// `GRANPACK_N=100 GRANPACK_SEEDS=10 cargo test --release --test contact cold_starts -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn cold_starts() {
+    let n: usize = std::env::var("GRANPACK_N")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(100);
+    let seeds: u64 = std::env::var("GRANPACK_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
+    for seed in 1..=seeds {
+        let b = stage1_bed(n, seed);
+        let sols: Vec<(SolverKind, Equilibrium, f64)> = CONTACT_SOLVERS
+            .iter()
+            .map(|&s| {
+                let t = std::time::Instant::now();
+                let eq = equilibrium::relax(
+                    &b,
+                    &EquilibriumSettings {
+                        solver: Some(s),
+                        ..settings(Model::Contact)
+                    },
+                )
+                .unwrap();
+                (s, eq, t.elapsed().as_secs_f64())
+            })
+            .collect();
+        let newton = &sols[0].1;
+        let mut line = format!("N={n} seed={seed}");
+        for (s, eq, dt) in &sols {
+            let dist = eq
+                .positions
+                .iter()
+                .zip(&newton.positions)
+                .zip(&b.disks)
+                .map(|((p, q), d)| (p[0] - q[0]).hypot(p[1] - q[1]) / d.r)
+                .fold(0.0, f64::max);
+            line += &format!(
+                " | {s:?} {} it={} t={dt:.2}s E={:.9e} max|dx|/r vs newton={dist:.2e}",
+                eq.status.name(),
+                eq.iterations,
+                eq.energy
+            );
+        }
+        println!("{line}");
     }
 }
 

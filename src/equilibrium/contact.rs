@@ -70,20 +70,103 @@ pub(crate) fn newton_settings(bed: &Bed, tol: f64, max_iter: Option<usize>) -> N
     }
 }
 
+/// Stiffness steps of the Newton continuation (each `k` ten times the last).
+const STIFFEN: f64 = 10.0;
+/// Residual (over `m g`) each softened stage is solved to.
+const STAGE_TOL: f64 = 1e-3;
+
+/// First stiffness of the continuation: soft enough that the deepest
+/// overlap is ~1 % of a mean radius (estimated from the weight of one
+/// column of disks over the floor), never stiffer than `k_n`, never softer
+/// than `1e-4 k_n`.
+fn start_stiffness(bed: &Bed, k: f64) -> f64 {
+    let n = bed.disks.len() as f64;
+    let g = bed.material.g.abs().max(f64::MIN_POSITIVE);
+    let rmean = bed.disks.iter().map(|d| d.r).sum::<f64>() / n;
+    let weight: f64 = bed.disks.iter().map(|d| d.m * g).sum();
+    let column = weight * 2.0 * rmean / bed.container.width;
+    let soft = column / (0.01 * rmean);
+    soft.clamp(1e-4 * k, k)
+}
+
 fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
-    let e = Energy::contact(bed);
-    let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
-    let out = newton::minimise(&e, vec![0.0; 2 * bed.disks.len()], &ns);
+    let mut e = Energy::contact(bed);
+    let k = e.k;
+    let mut ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
+    let cap = ns.max_iter;
+    // Continuation in stiffness. A stage-1 bed rearranges by radii, and
+    // with stiff disks each Newton step can move a rolling disk only as far
+    // as its curvature allows before the penetration `s^2 / 2 d` exceeds a
+    // few equilibrium overlaps: steps of ~sqrt(2 d m g / k). Softer disks
+    // rearrange in proportionally fewer, longer steps; each stiffening then
+    // starts next to its minimum. Only the last stage, at the true `k_n`,
+    // decides the result and its residual.
+    // Only a start without overlaps (a stage-1 bed) is softened: a bed that
+    // is already compressed sits in some basin, and softening it would
+    // let it leave that basin.
+    let (pairs, walls) = e.loaded_terms(&vec![0.0; 2 * bed.disks.len()]);
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    let compressed = pairs
+        .iter()
+        .map(|p| p.2)
+        .chain(walls.iter().map(|w| w.2))
+        .any(|o| o > 1e-9 * rmin);
+    let mut kk = if compressed {
+        k
+    } else {
+        start_stiffness(bed, k)
+    };
+    let mut u = vec![0.0; 2 * bed.disks.len()];
+    let (mut iterations, mut stages) = (0usize, 0usize);
+    let mut totals = [0usize; 6];
+    let out = loop {
+        e.k = kk;
+        let last = kk >= k;
+        ns.tol = if last { 0.25 * settings.tol } else { STAGE_TOL };
+        ns.max_iter = cap.saturating_sub(iterations).max(1);
+        let out = newton::minimise_contact(&e, u, &ns);
+        iterations += out.iterations;
+        stages += 1;
+        for (t, v) in totals.iter_mut().zip([
+            out.symbolic_analyses,
+            out.factorisations,
+            out.backtracks,
+            out.corrections,
+            out.capped_steps,
+            out.gauss_newton_steps,
+        ]) {
+            *t += v;
+        }
+        if last || out.status == Status::NumericalFailure || iterations >= cap {
+            break out;
+        }
+        u = out.u;
+        kk = (kk * STIFFEN).min(k);
+    };
+    e.k = k;
+    let status = if e.k == kk {
+        out.status
+    } else {
+        Status::MaxIterations
+    };
     let mut diag = out.diagnostics(&ns);
     diag.insert("step_cap_m".into(), json!(ns.step_cap));
+    diag.insert("continuation_stages".into(), json!(stages));
+    diag.insert("symbolic_analyses".into(), json!(totals[0]));
+    diag.insert("factorisations".into(), json!(totals[1]));
+    diag.insert("backtracks".into(), json!(totals[2]));
+    diag.insert("second_order_corrections".into(), json!(totals[3]));
+    diag.insert("capped_steps".into(), json!(totals[4]));
+    diag.insert("gauss_newton_steps".into(), json!(totals[5]));
+    diag.insert("final_stage_iterations".into(), json!(out.iterations));
     let diag = serde_json::Value::Object(diag);
     finish(
         bed,
         &e,
         &out.u,
-        out.status,
+        status,
         SolverKind::Newton,
-        out.iterations,
+        iterations,
         diag,
         Model::Contact,
         settings.tol,
@@ -145,23 +228,7 @@ pub(crate) fn finish(
             d[0].hypot(d[1]) / bed.disks[i].r
         })
         .fold(0.0, f64::max);
-    let mut eq = Equilibrium {
-        positions,
-        theta: None,
-        contacts,
-        wall_contacts,
-        status,
-        solver,
-        iterations,
-        energy: e.value(u),
-        diagnostics: serde_json::Value::Null,
-    };
-    let residual = crate::balance::residuals(&eq.applied_to(bed, model)).max();
-    if eq.status == Status::Converged && (residual > tol || residual.is_nan()) {
-        eq.status = Status::MaxIterations;
-    }
     if let Some(obj) = diag.as_object_mut() {
-        obj.insert("max_residual".into(), json!(residual));
         obj.insert("max_displacement_over_r".into(), json!(max_move_over_r));
         obj.insert("neighbour_list_builds".into(), json!(e.list_builds()));
         obj.insert(
@@ -169,6 +236,36 @@ pub(crate) fn finish(
             json!(count.iter().filter(|&&c| c < 2).count()),
         );
     }
-    eq.diagnostics = diag;
+    assemble(
+        bed,
+        model,
+        tol,
+        Equilibrium {
+            positions,
+            theta: None,
+            contacts,
+            wall_contacts,
+            status,
+            solver,
+            iterations,
+            energy: e.value(u),
+            diagnostics: diag,
+        },
+    )
+}
+
+/// The one place a frictionless result (`contact`, `rigid`) becomes an
+/// [`Equilibrium`]: the residual is measured from the listed forces at the
+/// listed positions ([`crate::balance::residuals`]) and written into the
+/// diagnostics as `max_residual`; a solver that says `Converged` while the
+/// measurement exceeds `tol` (or is NaN) is reported as `MaxIterations`.
+pub(crate) fn assemble(bed: &Bed, model: Model, tol: f64, mut eq: Equilibrium) -> Equilibrium {
+    let residual = crate::balance::residuals(&eq.applied_to(bed, model)).max();
+    if eq.status == Status::Converged && (residual > tol || residual.is_nan()) {
+        eq.status = Status::MaxIterations;
+    }
+    if let Some(obj) = eq.diagnostics.as_object_mut() {
+        obj.insert("max_residual".into(), json!(residual));
+    }
     eq
 }

@@ -473,27 +473,41 @@ impl Energy {
     /// stiffness `-k o / d (I - n n^T)` of compressed springs (a Gauss-Newton
     /// matrix, positive semidefinite); `exact = true` keeps it.
     pub fn hessian(&self, u: &[f64], exact: bool) -> Vec<(usize, usize, f64)> {
-        self.hessian_ahead(u, exact, None, 0.0).0
+        self.hessian_ahead(u, exact, None, 0.0, None).0
     }
 
     /// The Hessian with one-sided walls counted as closed where the disk
     /// touches them within `gap` (m): the stiffness of the contact network
     /// as placed (stage-1 wall contacts sit at exactly zero overlap).
     pub fn hessian_touching(&self, u: &[f64], gap: f64) -> Vec<(usize, usize, f64)> {
-        self.hessian_ahead(u, true, None, gap).0
+        self.hessian_ahead(u, true, None, gap, None).0
     }
 
     /// [`Energy::hessian`], with the one-sided terms that would be
     /// compressed after the step `ahead` (to first order) included as if
     /// closed. Also returns a signature of the included term set, so a
     /// caller can iterate until the set it assumed is the set it gets.
+    ///
+    /// Every neighbour-list pair and every wall is present in the triplets
+    /// (as explicit zeros where it carries nothing), so the sequence of
+    /// indices only changes when the list is rebuilt.
+    ///
+    /// A term that is open at `u` but predicted closed enters the quadratic
+    /// model as a spring at its current (negative) overlap: with
+    /// `closing_grad` given, its gradient `k o do/du` (which pulls the pair
+    /// together, up to contact) is added there, so that the model step
+    /// crosses the gap instead of treating it as closed already.
     pub fn hessian_ahead(
         &self,
         u: &[f64],
         exact: bool,
         ahead: Option<&[f64]>,
         wall_gap: f64,
+        mut closing_grad: Option<&mut [f64]>,
     ) -> (Vec<(usize, usize, f64)>, u64) {
+        if let Some(cg) = closing_grad.as_deref_mut() {
+            cg.iter_mut().for_each(|v| *v = 0.0);
+        }
         match ahead {
             Some(a) => {
                 let trial: Vec<f64> = u.iter().zip(a).map(|(x, y)| x + y).collect();
@@ -515,10 +529,33 @@ impl Energy {
                 let rel = [a[2 * j] - a[2 * i], a[2 * j + 1] - a[2 * i + 1]];
                 o - (n[0] * rel[0] + n[1] * rel[1]) > 0.0
             });
-            if !(two || o > 0.0 || closing) {
+            let on = two || o > 0.0 || closing;
+            let (a, b) = (2 * i, 2 * j);
+            if !on {
+                // Explicit zeros: the pattern is that of the neighbour list,
+                // so its symbolic factorisation serves every step until the
+                // list is rebuilt.
+                for (r, c) in [(a, a), (a + 1, a), (a + 1, a + 1), (b, b), (b + 1, b)] {
+                    t.push((r, c, 0.0));
+                }
+                t.push((b + 1, b + 1, 0.0));
+                for p in 0..2 {
+                    for q in 0..2 {
+                        t.push((b + p, a + q, 0.0));
+                    }
+                }
                 return;
             }
             mix(&mut sig, i, j);
+            if !(two || o > 0.0)
+                && let Some(cg) = closing_grad.as_deref_mut()
+            {
+                let c = self.k * o / l;
+                cg[a] += c * d[0];
+                cg[a + 1] += c * d[1];
+                cg[b] -= c * d[0];
+                cg[b + 1] -= c * d[1];
+            }
             let mut geo = -o / l;
             if !exact {
                 geo = geo.max(0.0);
@@ -528,7 +565,6 @@ impl Energy {
                 let id = if a == b { 1.0 } else { 0.0 };
                 self.k * (nn + geo * (id - nn))
             };
-            let (a, b) = (2 * i, 2 * j);
             t.push((a, a, kk(0, 0)));
             t.push((a + 1, a, kk(1, 0)));
             t.push((a + 1, a + 1, kk(1, 1)));
@@ -548,10 +584,20 @@ impl Energy {
                 let (o, dir) = self.wall_overlap(u, i, w, [0.0; 2]);
                 let closing =
                     ahead.is_some_and(|a| o + dir[0] * a[2 * i] + dir[1] * a[2 * i + 1] > 0.0);
+                let c = if dir[0] != 0.0 { 2 * i } else { 2 * i + 1 };
                 if two || o > 0.0 || closing || (wall_gap > 0.0 && o > -wall_gap) {
                     mix(&mut sig, i, usize::MAX - w as usize);
-                    let c = if dir[0] != 0.0 { 2 * i } else { 2 * i + 1 };
+                    if !(two || o > 0.0)
+                        && closing
+                        && let Some(cg) = closing_grad.as_deref_mut()
+                    {
+                        cg[2 * i] += self.k * o * dir[0];
+                        cg[2 * i + 1] += self.k * o * dir[1];
+                    }
                     t.push((c, c, self.k));
+                } else {
+                    // Same pattern whether the wall touches or not.
+                    t.push((c, c, 0.0));
                 }
             }
         }

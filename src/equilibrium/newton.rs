@@ -12,10 +12,14 @@
 //! springs have negative geometric stiffness `-k o/d` across the normal) the
 //! step falls back to the Gauss-Newton matrix, which drops that term.
 
-use faer::prelude::*;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
-use faer::{MatMut, Side};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky,
+};
+use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat, Triplet};
+use faer::{Conj, MatMut, Par, Side};
 
 use super::Status;
 use super::energy::Energy;
@@ -60,19 +64,127 @@ pub struct NewtonOutcome {
     pub predictions: usize,
     /// Levenberg-Marquardt shift at the end, over `k_n`.
     pub final_shift_over_k: f64,
+    /// Line searches that bent the step with a second-order correction.
+    pub corrections: usize,
 }
 
 /// Sparse `LL^T` with the symbolic analysis kept while the pattern repeats.
+///
+/// The triplet index sequence of the last call is remembered: when the next
+/// call has the same sequence (the Hessian of one neighbour list, inactive
+/// springs present as explicit zeros), only the values are moved into the
+/// matrix (faer's argsort) and one numeric factorisation is done, into
+/// buffers kept across calls. A different sequence with the same
+/// compressed pattern still reuses the symbolic analysis. Small systems
+/// factorise on one thread (thread hand-offs cost more than they save).
 #[derive(Default)]
 pub struct Factoriser {
-    last: Option<(Vec<usize>, Vec<usize>, SymbolicLlt<usize>)>,
+    idx: Vec<(usize, usize)>,
+    pattern: Option<(SymbolicSparseColMat<usize>, Argsort<usize>)>,
+    sym: Option<SymbolicCholesky<usize>>,
+    l: Vec<f64>,
+    fmem: Option<MemBuffer>,
+    smem: Option<MemBuffer>,
+    factored: bool,
     /// Symbolic analyses done.
     pub analyses: usize,
     /// Numeric factorisations tried.
     pub numeric: usize,
 }
 
+/// Unknowns from which the factorisation runs on all threads.
+const PARALLEL_FROM: usize = 40_000;
+
 impl Factoriser {
+    fn par(n: usize) -> Par {
+        if n >= PARALLEL_FROM {
+            Par::rayon(0)
+        } else {
+            Par::Seq
+        }
+    }
+
+    /// Factorises the symmetric matrix given by its lower-triangle triplets
+    /// (duplicates summed). `Err` if it is not positive definite; the factor
+    /// is then unusable until the next successful call.
+    pub fn factor(&mut self, n: usize, trip: &[(usize, usize, f64)]) -> Result<(), String> {
+        self.factored = false;
+        let same_idx = self.pattern.is_some()
+            && self.idx.len() == trip.len()
+            && self
+                .idx
+                .iter()
+                .zip(trip)
+                .all(|(a, b)| a.0 == b.0 && a.1 == b.1);
+        if !same_idx {
+            let pairs: Vec<Pair<usize, usize>> =
+                trip.iter().map(|&(r, c, _)| Pair::new(r, c)).collect();
+            let (pat, argsort) = SymbolicSparseColMat::<usize>::try_new_from_indices(n, n, &pairs)
+                .map_err(|e| format!("{e:?}"))?;
+            let same_pattern = match (&self.pattern, &self.sym) {
+                (Some((old, _)), Some(_)) => {
+                    old.col_ptr() == pat.col_ptr() && old.row_idx() == pat.row_idx()
+                }
+                _ => false,
+            };
+            if !same_pattern {
+                let sym = factorize_symbolic_cholesky(
+                    pat.as_ref(),
+                    Side::Lower,
+                    SymmetricOrdering::Amd,
+                    CholeskySymbolicParams::default(),
+                )
+                .map_err(|e| format!("{e:?}"))?;
+                let par = Self::par(n);
+                self.l = vec![0.0; sym.len_val()];
+                self.fmem = Some(MemBuffer::new(
+                    sym.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
+                ));
+                self.smem = Some(MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par)));
+                self.sym = Some(sym);
+                self.analyses += 1;
+            }
+            self.idx = trip.iter().map(|&(r, c, _)| (r, c)).collect();
+            self.pattern = Some((pat, argsort));
+        }
+        let (pat, argsort) = self.pattern.as_ref().expect("set above");
+        let vals: Vec<f64> = trip.iter().map(|t| t.2).collect();
+        let a = SparseColMat::new_from_argsort(pat.clone(), argsort, &vals)
+            .map_err(|e| format!("{e:?}"))?;
+        let sym = self.sym.as_ref().expect("set above");
+        let fmem = self.fmem.as_mut().expect("set above");
+        self.numeric += 1;
+        sym.factorize_numeric_llt(
+            &mut self.l,
+            a.as_ref(),
+            Side::Lower,
+            LltRegularization::default(),
+            Self::par(n),
+            MemStack::new(fmem),
+            Default::default(),
+        )
+        .map_err(|e| format!("{e:?}"))?;
+        self.factored = true;
+        Ok(())
+    }
+
+    /// Solves `A x = rhs` in place with the last successful factorisation.
+    ///
+    /// # Panics
+    /// If the last [`Factoriser::factor`] failed or none was done.
+    pub fn solve_factored(&mut self, rhs: &mut [f64]) {
+        assert!(self.factored, "no valid factorisation");
+        let sym = self.sym.as_ref().expect("factored");
+        let n = rhs.len();
+        let llt = LltRef::<usize, f64>::new(sym, &self.l);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Self::par(n),
+            MemStack::new(self.smem.as_mut().expect("factored")),
+        );
+    }
+
     /// Factorises the symmetric matrix given by its lower-triangle triplets
     /// and solves `A x = rhs` in place. `Err` if it is not positive definite.
     pub fn solve(
@@ -81,29 +193,8 @@ impl Factoriser {
         trip: &[(usize, usize, f64)],
         rhs: &mut [f64],
     ) -> Result<(), String> {
-        let t: Vec<Triplet<usize, usize, f64>> = trip
-            .iter()
-            .map(|&(r, c, v)| Triplet::new(r, c, v))
-            .collect();
-        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &t)
-            .map_err(|e| format!("{e:?}"))?;
-        let same = matches!(&self.last, Some((cp, ri, _))
-            if cp.as_slice() == a.symbolic().col_ptr() && ri.as_slice() == a.symbolic().row_idx());
-        if !same {
-            let sym =
-                SymbolicLlt::try_new(a.symbolic(), Side::Lower).map_err(|e| format!("{e:?}"))?;
-            self.last = Some((
-                a.symbolic().col_ptr().to_vec(),
-                a.symbolic().row_idx().to_vec(),
-                sym,
-            ));
-            self.analyses += 1;
-        }
-        let sym = self.last.as_ref().map(|l| l.2.clone()).unwrap();
-        self.numeric += 1;
-        let llt = Llt::try_new_with_symbolic(sym, a.as_ref(), Side::Lower)
-            .map_err(|e| format!("{e:?}"))?;
-        llt.solve_in_place(MatMut::from_column_major_slice_mut(rhs, n, 1));
+        self.factor(n, trip)?;
+        self.solve_factored(rhs);
         Ok(())
     }
 }
@@ -129,6 +220,8 @@ impl NewtonOutcome {
             "gauss_newton_steps": self.gauss_newton_steps,
             "capped_steps": self.capped_steps,
             "backtracks": self.backtracks,
+            "second_order_corrections": self.corrections,
+            "active_set_predictions": self.predictions,
             "regularisation_over_k_n": s.reg,
             "final_shift_over_k_n": self.final_shift_over_k,
             "failure": self.failure,
@@ -140,7 +233,230 @@ impl NewtonOutcome {
     }
 }
 
-/// Minimises `e` from `u0` with damped, regularised Newton steps.
+/// Shift reduction per full step taken.
+const LAMBDA_DOWN: f64 = 0.1;
+
+/// Active-set predictions allowed per Newton step.
+const PREDICTIONS_PER_STEP: usize = 3;
+
+/// Minimises the contact energy `e` from `u0` with damped, regularised
+/// Newton steps, one shift per disk.
+///
+/// Each step: the Newton direction `d` (exact Hessian, else Gauss-Newton,
+/// with the Levenberg-Marquardt shift raised until no disk moves more than
+/// `step_cap`), then a line search. Where the full step fails, the search
+/// bends: `u + t d + t^2 c` with the second-order correction
+/// `c = -A^{-1} (g(u + d) - g(u) - A d)`, one more solve with the factor
+/// already in hand. A disk that rolls round a neighbour along the tangent
+/// `d` penetrates it by `|d|^2 / 2 (R_i + R_j)` (1e-8 m for a step of
+/// 3 % of a radius, a force of hundreds of weights), so straight steps are
+/// cut to ~1e-3 of a radius; `c` pushes it back out along the normals,
+/// which is the arc the disk actually follows.
+pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
+    let n = u0.len();
+    let mut u = u0;
+    let mut g = vec![0.0; n];
+    let mut g1 = vec![0.0; n];
+    let mut fac = Factoriser::default();
+    let mut out = NewtonOutcome {
+        u: Vec::new(),
+        status: Status::MaxIterations,
+        iterations: 0,
+        residual: f64::INFINITY,
+        symbolic_analyses: 0,
+        factorisations: 0,
+        gauss_newton_steps: 0,
+        capped_steps: 0,
+        backtracks: 0,
+        failure: None,
+        final_shift_over_k: 0.0,
+        predictions: 0,
+        corrections: 0,
+    };
+    e.gradient(&u, &mut g);
+    let lambda_min = s.reg * e.k;
+    // One shift per disk: a disk that would move too far is held back by
+    // its own shift, the rest of the bed keeps its Newton step.
+    let mut lambda = vec![lambda_min; n / 2];
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    for it in 0..=s.max_iter {
+        if max_move(&u) > 1e-4 * rmin {
+            e.fold(&mut u);
+        }
+        out.residual = e.residual(&g);
+        if out.residual <= s.tol {
+            out.status = Status::Converged;
+            out.iterations = it;
+            break;
+        }
+        if it == s.max_iter {
+            out.iterations = it;
+            break;
+        }
+        // Newton direction: exact Hessian if it is positive definite, else
+        // Gauss-Newton; Levenberg-Marquardt shift raised until no disk moves
+        // more than the cap. A larger shift only shortens the soft
+        // directions (free or sliding disks, step ~ force / shift), stiff
+        // ones keep their Newton step: capping by scaling the whole step
+        // instead throttles the bed by its softest disk.
+        //
+        // Active set: the springs compressed now plus those the step itself
+        // would close (linearised), iterated until the set assumed is the
+        // set predicted. A Newton model without the contacts about to form
+        // overshoots into them: a stage-1 bed starts with every contact at
+        // exactly zero overlap.
+        let mut d: Vec<f64> = Vec::new();
+        let mut solved = false;
+        let mut ahead: Option<Vec<f64>> = None;
+        let mut last_sig = None;
+        let mut predicted = 0;
+        let mut closing = vec![0.0; n];
+        'shift: for _ in 0..40 {
+            for exact in [true, false] {
+                let (mut trip, sig) =
+                    e.hessian_ahead(&u, exact, ahead.as_deref(), 0.0, Some(&mut closing));
+                trip.extend((0..n).map(|k| (k, k, lambda[k / 2])));
+                // Every 2x2 diagonal block complete, so the pattern does not
+                // depend on which terms are active.
+                trip.extend((0..n / 2).map(|k| (2 * k + 1, 2 * k, 0.0)));
+                if fac.factor(n, &trip).is_ok() {
+                    let mut rhs: Vec<f64> = g.iter().zip(&closing).map(|(v, c)| -(v + c)).collect();
+                    fac.solve_factored(&mut rhs);
+                    if !exact {
+                        out.gauss_newton_steps += 1;
+                    }
+                    let mv = max_move(&rhs);
+                    d = rhs;
+                    solved = true;
+                    if mv > s.step_cap {
+                        out.capped_steps += 1;
+                        for (l, v) in lambda.iter_mut().zip(d.chunks_exact(2)) {
+                            let m = v[0].hypot(v[1]);
+                            if m > s.step_cap {
+                                *l *= 4.0 * m / s.step_cap;
+                            }
+                        }
+                        continue 'shift;
+                    }
+                    if last_sig != Some(sig) && predicted < PREDICTIONS_PER_STEP {
+                        last_sig = Some(sig);
+                        predicted += 1;
+                        out.predictions += 1;
+                        ahead = Some(d.clone());
+                        continue 'shift;
+                    }
+                    break 'shift;
+                }
+            }
+            // Neither factorised: more shift.
+            lambda.iter_mut().for_each(|l| *l *= 100.0);
+        }
+        if !solved {
+            out.failure = Some("neither the Hessian nor the Gauss-Newton matrix factorised".into());
+            out.status = Status::NumericalFailure;
+            out.iterations = it;
+            break;
+        }
+        // `fac` holds the factor `A` of this `d = -A^{-1} g` unless d is replaced.
+        let mut have_factor = fac.factored;
+        let mut slope = dot(&g, &d);
+        if slope >= 0.0 || slope.is_nan() {
+            // Not a descent direction (round-off at a zero mode): steepest descent.
+            d = g.iter().map(|v| -v / e.k).collect();
+            slope = dot(&g, &d);
+            have_factor = false;
+        }
+        let mv = max_move(&d);
+        // `d = -scale A^{-1} g`.
+        let mut scale = 1.0;
+        if mv > s.step_cap {
+            scale = s.step_cap / mv;
+            d.iter_mut().for_each(|v| *v *= scale);
+            slope *= scale;
+        }
+        // Line search. Armijo on the difference-form energy change; near the
+        // optimum that change is below round-off even in difference form, so a
+        // step that also shrinks the slope and the residual is taken as well
+        // (the directional derivative, not the energy alone, decides there).
+        let res0 = out.residual;
+        let mut t = 1.0;
+        let mut accepted = false;
+        let mut bend: Option<Vec<f64>> = None;
+        let mut du = vec![0.0; n];
+        for _ in 0..30 {
+            match &bend {
+                Some(c) => du
+                    .iter_mut()
+                    .zip(d.iter().zip(c))
+                    .for_each(|(x, (a, b))| *x = t * a + t * t * b),
+                None => du.iter_mut().zip(&d).for_each(|(x, a)| *x = t * a),
+            }
+            let de = e.delta(&u, &du);
+            let trial: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + b).collect();
+            e.gradient(&trial, &mut g1);
+            let slope1 = dot(&g1, &d);
+            let armijo = de <= 1e-4 * t * slope;
+            let flat = slope1.abs() <= 0.5 * slope.abs() && e.residual(&g1) < res0;
+            if armijo || flat {
+                if t == 1.0 {
+                    lambda
+                        .iter_mut()
+                        .for_each(|l| *l = (LAMBDA_DOWN * *l).max(lambda_min));
+                }
+                u = trial;
+                std::mem::swap(&mut g, &mut g1);
+                accepted = true;
+                break;
+            }
+            if t == 1.0 && bend.is_none() && have_factor {
+                // Second-order correction: A d = -scale g, so the remainder
+                // of the quadratic model at u + d is g1 - (1 - scale) g.
+                let mut c: Vec<f64> = g1
+                    .iter()
+                    .zip(&g)
+                    .map(|(a, b)| -(a - (1.0 - scale) * b))
+                    .collect();
+                fac.solve_factored(&mut c);
+                let mc = max_move(&c);
+                if mc.is_finite() {
+                    if mc > s.step_cap {
+                        let f = s.step_cap / mc;
+                        c.iter_mut().for_each(|v| *v *= f);
+                    }
+                    out.corrections += 1;
+                    bend = Some(c);
+                    continue;
+                }
+            }
+            out.backtracks += 1;
+            // Safeguarded secant on the slope: the minimiser along d lies
+            // where the directional derivative crosses zero.
+            let ts = if slope1 > slope {
+                t * slope / (slope - slope1)
+            } else {
+                0.5 * t
+            };
+            t = ts.clamp(0.1 * t, 0.5 * t);
+        }
+        if !accepted {
+            lambda.iter_mut().for_each(|l| *l *= 10.0);
+        }
+        if !accepted && lambda.iter().any(|&l| l > 1e6 * e.k) {
+            out.failure = Some(format!("line search stalled at iteration {it}"));
+            out.status = Status::NumericalFailure;
+            out.iterations = it;
+            break;
+        }
+    }
+    out.final_shift_over_k = lambda.iter().copied().fold(0.0, f64::max) / e.k;
+    out.symbolic_analyses = fac.analyses;
+    out.factorisations = fac.numeric;
+    out.u = u;
+    out
+}
+
+/// Minimises `e` from `u0` with damped, regularised Newton steps (the
+/// bonded model's route: one shift for the whole bed, straight line search).
 pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
     let n = u0.len();
     let mut u = u0;
@@ -160,6 +476,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
         failure: None,
         final_shift_over_k: 0.0,
         predictions: 0,
+        corrections: 0,
     };
     e.gradient(&u, &mut g);
     let lambda_min = s.reg * e.k;
@@ -197,7 +514,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonOutcome {
         let mut last_sig = None;
         'shift: for _ in 0..40 {
             for exact in [true, false] {
-                let (mut trip, sig) = e.hessian_ahead(&u, exact, ahead.as_deref(), 0.0);
+                let (mut trip, sig) = e.hessian_ahead(&u, exact, ahead.as_deref(), 0.0, None);
                 trip.extend((0..n).map(|k| (k, k, lambda)));
                 let mut rhs: Vec<f64> = g.iter().map(|v| -v).collect();
                 if fac.solve(n, &trip, &mut rhs).is_ok() {

@@ -31,7 +31,7 @@ use clarabel::solver::{
 };
 use serde_json::json;
 
-use super::contact::finish;
+use super::contact::{assemble, finish};
 use super::energy::Energy;
 use super::newton::{Factoriser, max_move};
 use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
@@ -438,32 +438,31 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         .map(|p| p.2 / e.r[p.0].min(e.r[p.1]))
         .chain(walls.iter().map(|w| w.2 / e.r[w.0]))
         .fold(0.0, f64::max);
-    let mut eq = Equilibrium {
-        positions,
-        theta: None,
-        contacts,
-        wall_contacts,
-        status,
-        solver: SolverKind::Qp,
-        iterations: outer,
-        energy: (0..n).map(|i| e.m[i] * e.g * e.position(&u, i)[1]).sum(),
-        diagnostics: serde_json::Value::Null,
-    };
-    let residual = crate::balance::residuals(&eq.applied_to(bed, Model::Rigid)).max();
-    if eq.status == Status::Converged && (residual > settings.tol || residual.is_nan()) {
-        eq.status = Status::MaxIterations;
-    }
-    eq.diagnostics = json!({
+    let diag = json!({
         "outer_steps": outer,
         "interior_point_iterations": ip_iterations,
-        "max_residual": residual,
         "force_meaning": "least-squares balance forces on the QP's active set at the final positions (N)",
         "qp_multiplier_max_rel_diff": qp_force_gap,
         "max_abs_overlap_over_r_listed": worst_overlap,
         "max_penetration_over_r": max_penetration,
         "failure": failure,
     });
-    eq
+    assemble(
+        bed,
+        Model::Rigid,
+        settings.tol,
+        Equilibrium {
+            positions,
+            theta: None,
+            contacts,
+            wall_contacts,
+            status,
+            solver: SolverKind::Qp,
+            iterations: outer,
+            energy: (0..n).map(|i| e.m[i] * e.g * e.position(&u, i)[1]).sum(),
+            diagnostics: diag,
+        },
+    )
 }
 
 /// Forces on `active` that balance every disk at `u` (weighted least squares,
