@@ -321,7 +321,6 @@ fn admm_and_clarabel_agree_on_a_100_disk_stage1_bed() {
 }
 
 #[test]
-#[ignore = "about 14 s on the shared 2 cores (passes); run with --ignored"]
 fn admm_and_clarabel_agree_on_a_1000_disk_stage1_bed() {
     routes_agree(1000, 1);
 }

@@ -174,3 +174,47 @@ proptest! {
         }
     }
 }
+
+/// The support tree places every disk of a stage-1 bed so that each support
+/// contact overlaps by its target, whatever the targets (here random, up to
+/// 1e-4 of the smaller radius), to round-off.
+#[test]
+fn support_tree_places_every_disk_at_its_target_overlaps() {
+    use super::tree::SupportTree;
+    use rand::{RngExt, SeedableRng};
+    let settings = crate::pipeline::GenerateSettings {
+        packing: crate::front::PackingSettings {
+            n: Some(300),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
+    let links: Vec<Link> = network::links(&bed, 0.0)
+        .into_iter()
+        .filter(|l| !l.potential)
+        .collect();
+    let tree = SupportTree::new(&bed, &links).expect("a stage-1 bed is a support tree");
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    let min_r = |l: &Link| match l.other {
+        Other::Disk(j) => bed.disks[l.i].r.min(bed.disks[j].r),
+        Other::Wall(_) => bed.disks[l.i].r,
+    };
+    let target: Vec<f64> = links
+        .iter()
+        .map(|l| rng.random_range(0.0..1e-4) * min_r(l))
+        .collect();
+    let mut u = vec![[0.0; 2]; bed.disks.len()];
+    tree.place(&bed, &target, &mut u)
+        .expect("every disk placed");
+    let geom = network::geometry(&bed, &links, &u);
+    for (c, l) in links.iter().enumerate() {
+        let err = (geom.overlap[c] - target[c]).abs() / min_r(l);
+        assert!(
+            err <= 1e-12,
+            "link {c}: overlap {} vs {}",
+            geom.overlap[c],
+            target[c]
+        );
+    }
+}

@@ -123,8 +123,10 @@ impl SupportTree {
                 let dy = (g0[0] * p1 - g1[0] * p0) / det;
                 v[0] -= dx;
                 v[1] -= dy;
+                // Round-off bounds the last corrections near 1e-15 r; 1e-12 r
+                // is 1e-7 of a typical overlap.
                 let size = dx.abs().max(dy.abs());
-                if size <= 1e-15 * d.r && p0.abs().max(p1.abs()) <= 1e-3 * scale {
+                if size <= 1e-12 * d.r && p0.abs().max(p1.abs()) <= 1e-3 * scale {
                     ok = true;
                     break;
                 }
