@@ -115,7 +115,8 @@ pub const MAX_DISKS: usize = 50_000_000;
 /// factorisation, from measured per-disk costs.
 pub fn estimate_bytes(n: usize, model: Model) -> u64 {
     let per_disk: u64 = match model {
-        Model::None => 200,
+        // Measured: 310 B/disk for the whole `--model none` process at 1e6.
+        Model::None => 350,
         _ => 2500,
     };
     n as u64 * per_disk
