@@ -422,23 +422,7 @@ impl<'a> Solve<'a> {
             }
         }
         // Pairs that are not supports must not overlap.
-        let pair_set: HashSet<(usize, usize)> = self
-            .links
-            .iter()
-            .filter_map(|l| match l.other {
-                Other::Disk(j) => Some((l.i, j)),
-                Other::Wall(_) => None,
-            })
-            .collect();
-        let wall_set: HashSet<(usize, Wall)> = self
-            .links
-            .iter()
-            .filter_map(|l| match l.other {
-                Other::Wall(w) => Some((l.i, w)),
-                Other::Disk(_) => None,
-            })
-            .collect();
-        let closed = network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set);
+        let closed = self.closed_pairs();
         if !closed.is_empty() {
             return Err(format!(
                 "{} pairs that are not supports overlap",
@@ -474,9 +458,8 @@ impl<'a> Solve<'a> {
             .sum()
     }
 
-    /// Pairs and walls outside the network that overlap at the current
-    /// positions become potential contacts; returns how many.
-    fn add_closed_pairs(&mut self) -> usize {
+    /// Pairs and walls outside the network that overlap at the current positions.
+    fn closed_pairs(&self) -> Vec<Link> {
         let pair_set: HashSet<(usize, usize)> = self
             .links
             .iter()
@@ -493,7 +476,13 @@ impl<'a> Solve<'a> {
                 Other::Disk(_) => None,
             })
             .collect();
-        let new = network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set);
+        network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set)
+    }
+
+    /// Pairs and walls outside the network that overlap at the current
+    /// positions become potential contacts; returns how many.
+    fn add_closed_pairs(&mut self) -> usize {
+        let new = self.closed_pairs();
         let added = new.len();
         if added > 0 {
             self.links.extend(new);
