@@ -18,9 +18,19 @@
 //! objective of ~1e-14 that sinks below solver tolerances).
 //!
 //! # Routes
-//! * [`SolverKind::Qp`]: Clarabel solves each linearised QP (the reference).
-//! * [`SolverKind::Admm`]: ADMM on `f = z`, `z` in the cones, with the
-//!   all-sticking stiffness factored once by faer, finds the active set.
+//! First the *support tree* ([`tree`]): stage 1 made every contact the
+//! support of one disk, so the program's forces (without gap or history
+//! terms) fix the positions, disk by disk in placement order, with every
+//! overlap exactly `f_n / k_n`; forces and positions alternate until the
+//! residual in the final geometry is within the tolerance (3-4 rounds).
+//! Where that does not apply or converge, the re-linearisation below.
+//!
+//! The first solve of a route:
+//! * [`SolverKind::Qp`]: Clarabel solves the QP (the reference).
+//! * [`SolverKind::Admm`]: on the tree route the interior-point method of
+//!   [`ipm`] on the stiffness pattern; otherwise (and where it does not
+//!   settle) ADMM on `f = z`, `z` in the cones, with the all-sticking
+//!   stiffness factored once by faer, finds the active set.
 //!
 //! Both then *polish*: with the classes (stick / slide with sign / open) fixed
 //! the problem is equality constrained and reduces to one sparse SPD solve

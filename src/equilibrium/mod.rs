@@ -22,8 +22,9 @@ use crate::error::{Error, Result};
 pub enum SolverKind {
     /// Clarabel interior point: the frictional reference, and the contact SQP.
     Qp,
-    /// The scalable frictional method: ADMM on a reused faer factorisation
-    /// of the reduced balance system, then an exact active-set polish.
+    /// The scalable frictional method: the support-tree route with an
+    /// interior-point first solve on the stiffness pattern (faer), or ADMM
+    /// on a reused factorisation of it, each made exact by an active-set polish.
     Admm,
     /// Newton steps with faer's sparse Cholesky/LDLT and a line search.
     Newton,
