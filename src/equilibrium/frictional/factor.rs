@@ -152,18 +152,6 @@ impl Stiffness {
         self.l_values.len()
     }
 
-    /// Assembles `sum_c k_n,c b_n b_n^T + k_t,c b_t b_t^T + shift I` (per
-    /// contact a normal and a tangential spring) and factors it.
-    pub fn factor_springs(
-        &mut self,
-        op: &Operator,
-        springs: &[[f64; 2]],
-        rel_shift: f64,
-    ) -> Result<(), String> {
-        let blocks: Vec<[f64; 3]> = springs.iter().map(|k| [k[0], 0.0, k[1]]).collect();
-        self.factor_blocks(op, &blocks, rel_shift)
-    }
-
     /// Assembles `sum_c [b_n b_t] M_c [b_n b_t]^T + shift I` for symmetric
     /// 2 x 2 contact blocks `M_c = [[m_nn, m_nt], [m_nt, m_tt]]` (given as
     /// `[m_nn, m_nt, m_tt]`) and factors it.
@@ -242,47 +230,19 @@ impl Stiffness {
         kappa: f64,
         rel_shift: f64,
     ) -> Result<(), String> {
-        let n = self.n;
-        self.vals.clear();
-        self.vals.resize(n, 0.0);
-        let mut diag = vec![0.0; n];
-        for (c, class) in classes.iter().enumerate() {
-            let (m, dof, bn, bt) = op.local(c);
-            let mut local = [[0.0; 6]; 6];
-            match *class {
-                Class::Stick => {
-                    for a in 0..m {
-                        for b in 0..m {
-                            local[a][b] = bn[a] * bn[b] + kappa * bt[a] * bt[b];
-                        }
-                    }
-                }
-                Class::Slide(s) => {
-                    let h = 1.0 + mu * mu / kappa;
-                    let mut d = [0.0; 6];
-                    for a in 0..m {
-                        d[a] = bn[a] + s * mu * bt[a];
-                    }
-                    for a in 0..m {
-                        for b in 0..m {
-                            local[a][b] = d[a] * d[b] / h;
-                        }
-                    }
-                }
-                Class::Open => {}
-            }
-            for a in 0..m {
-                for b in 0..m {
-                    if dof[a] >= dof[b] {
-                        self.vals.push(local[a][b]);
-                        if a == b {
-                            diag[dof[a]] += local[a][b];
-                        }
-                    }
-                }
-            }
-        }
-        self.finish(&diag, rel_shift)
+        // Per contact `[b_n b_t] M [b_n b_t]^T`: sticking `M = C`; sliding
+        // the rank-one `d d^T / h` with `d = b_n + s mu b_t`, i.e.
+        // `M = (1, s mu)^T (1, s mu) / h`; open nothing.
+        let h = 1.0 + mu * mu / kappa;
+        let blocks: Vec<[f64; 3]> = classes
+            .iter()
+            .map(|class| match *class {
+                Class::Stick => [1.0, 0.0, kappa],
+                Class::Slide(s) => [1.0 / h, s * mu / h, mu * mu / h],
+                Class::Open => [0.0; 3],
+            })
+            .collect();
+        self.factor_blocks(op, &blocks, rel_shift)
     }
 
     /// Solves `(K + shift I) x = rhs` in place with the last factorisation.

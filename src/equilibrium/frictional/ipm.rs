@@ -58,8 +58,7 @@ pub(crate) fn solve(
     // normal forces; unit multipliers scaled to the forces.
     let mut f = vec![0.0; 2 * nc];
     {
-        let springs = vec![[1.0, kappa]; nc];
-        stiff.factor_springs(&p.op, &springs, REL_SHIFT)?;
+        stiff.factor_blocks(&p.op, &vec![[1.0, 0.0, kappa]; nc], REL_SHIFT)?;
         let mut lambda = p.b.clone();
         stiff.solve_in_place(&mut lambda);
         p.op.apply_t(&lambda, &mut f);
