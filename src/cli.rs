@@ -246,8 +246,9 @@ pub struct TablesArgs {
     /// Disks of the DEM pour [default: as Table 1's bed].
     #[arg(long)]
     pub dem_n: Option<usize>,
-    /// Time cap of the DEM run in seconds (LAMMPS elapsed time) [default: 300].
-    #[arg(long, default_value_t = 300.0)]
+    /// Wall-clock cap of the DEM run in seconds (the deck's `timer timeout`; the 1000-disk
+    /// pour settles in ~0.1 s simulated, ~800k steps: ~70 s on a free core, ~220 s at half).
+    #[arg(long, default_value_t = 600.0)]
     pub dem_cap: f64,
     /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).
     #[arg(long)]

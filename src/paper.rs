@@ -527,8 +527,11 @@ pub struct DemResult {
     pub steps: u64,
     /// Time step (s).
     pub dt: f64,
-    /// Final kinetic energy per disk over `m g d` (mean mass, mean diameter).
+    /// Final kinetic energy per disk over `m g d` (mean mass, mean
+    /// diameter), averaged over the last window of `ke_window_s`.
     pub ke_over_mgd: f64,
+    /// Window of the kinetic-energy average (s), [`dem_ke_window`].
+    pub ke_window_s: f64,
     /// Packing fraction of the final positions (granpack's window and lens rules).
     pub packing_fraction: Option<f64>,
     /// Max over disks of `|net force| / (m g)` in the final state.
@@ -616,15 +619,41 @@ const DEM_CLASSES: usize = 16;
 /// (strong: kinetic energy decays ~ exp(-2 t / tau)). Measured on the
 /// 1000-disk bed: a single 0.01 s took ~0.09 s simulated to approach the
 /// criterion, 0.002 s slowed the last rearrangements to its terminal
-/// velocity, 0.02 s then 0.004 s settled fastest.
+/// velocity, 0.02 s then 0.004 s settled fastest. Re-measured with the
+/// 1/5 step from one state at 0.077 s: 0.004 s met the criterion 0.027 s
+/// later, 0.002 s had not at 0.031 s (a region still creeping), 0.001 s
+/// left a region sinking at ~1/3 of its terminal velocity for 0.02 s.
 pub const DEM_DRAG_TAU: [f64; 2] = [0.02, 0.004];
 /// Gap of the loose start, in radii.
 const DEM_START_GAP: f64 = 0.05;
 
-/// Time step of the DEM run: 1/10 of the contact time of the two lightest
-/// grains, `pi sqrt(m_eff / k_n)`, `m_eff = m_min / 2`.
+/// Fraction of the lightest pair's contact time taken as the DEM time step.
+/// Velocity Verlet is stable for `omega dt < 2`; at 1/5 a light disk
+/// pressed by six heavy neighbours has `omega dt ~ 1.1`, and the statics
+/// (the settled forces) do not depend on the step. Measured on the
+/// 1000-disk bed: 1/5 runs as 1/10 did (no atoms lost, same decay), in
+/// half the steps; with the normal damping at critical for the lightest
+/// pair it blows up, so that stays at 1/10 critical.
+pub const DEM_DT_FRACTION: f64 = 0.2;
+
+/// Time step of the DEM run: [`DEM_DT_FRACTION`] of the contact time of
+/// the two lightest grains, `pi sqrt(m_eff / k_n)`, `m_eff = m_min / 2`.
 fn dem_dt(m_min: f64, k_n: f64) -> f64 {
-    std::f64::consts::PI * (0.5 * m_min / k_n).sqrt() / 10.0
+    std::f64::consts::PI * (0.5 * m_min / k_n).sqrt() * DEM_DT_FRACTION
+}
+
+/// Samples of the kinetic energy per window of the settling criterion.
+const DEM_KE_SAMPLES: u64 = 80;
+
+/// Window (s) over which the DEM's kinetic energy is averaged before it is
+/// compared with the criterion: twice the period of the bed's slowest
+/// elastic mode, estimated `4 H / c` with the wave speed
+/// `c = d sqrt(k_n / m)` (mean d, mean m) and `H` the bed's height. An
+/// instantaneous check stops at a zero crossing of an oscillation: measured
+/// on the 1000-disk bed, it stopped with KE/N at 2e-9 m g d once while the
+/// window's mean was ~1e-5 m g d and a grain's net force was 0.5 m g.
+pub fn dem_ke_window(height: f64, d_mean: f64, m_mean: f64, k_n: f64) -> f64 {
+    2.0 * 4.0 * height / (d_mean * (k_n / m_mean).sqrt())
 }
 
 /// The LAMMPS data file of the loose start (`atom_style sphere`, 2D):
@@ -660,10 +689,19 @@ pub fn lammps_data(bed: &Bed, start: &[[f64; 2]], top: f64) -> String {
 /// `m v / tau` on every grain ([`DEM_DRAG_TAU`]; `fix viscous` scaled per
 /// mass class) to settle in reasonable time; it adds no force at rest. A
 /// pour phase of `t_gate` (light drag), then a settling phase (strong drag)
-/// until the kinetic energy per disk is below `ke_ref` (checked every 500
-/// steps) or the wall-clock time reaches `cap_s`; then the drag is removed and the forces are evaluated once more
-/// (`run 0`) for the dump, so the residual is that of contacts and gravity.
-pub fn lammps_deck(bed: &Bed, dt: f64, ke_ref: f64, t_gate: f64, cap_s: f64) -> String {
+/// until the kinetic energy per disk, averaged over `window_s`
+/// ([`DEM_KE_SAMPLES`] samples, checked at the end of each window), is
+/// below `ke_ref`, or the wall-clock time reaches `cap_s`; then the drag is
+/// removed and the forces are evaluated once more (`run 0`) for the dump,
+/// so the residual is that of contacts and gravity.
+pub fn lammps_deck(
+    bed: &Bed,
+    dt: f64,
+    ke_ref: f64,
+    t_gate: f64,
+    window_s: f64,
+    cap_s: f64,
+) -> String {
     let m = &bed.material;
     let m_min = bed.disks.iter().map(|d| d.m).fold(f64::INFINITY, f64::min);
     let omega = (m.k_n / (0.5 * m_min)).sqrt();
@@ -684,6 +722,9 @@ pub fn lammps_deck(bed: &Bed, dt: f64, ke_ref: f64, t_gate: f64, cap_s: f64) -> 
         .collect();
     let drag = |tau: f64| format!("{:?}{scales}", m0 / tau);
     let pour_steps = (t_gate / dt).ceil().max(1.0) as u64;
+    // KE/N sampled every `every` steps, averaged over `DEM_KE_SAMPLES`.
+    let every = ((window_s / dt / DEM_KE_SAMPLES as f64).ceil() as u64).max(1);
+    let window = every * DEM_KE_SAMPLES;
     format!(
         "# granpack tables: DEM pour-and-settle of the granpack bed's radii\n\
 units si\n\
@@ -708,25 +749,29 @@ timestep {dt:?}\n\
 compute ke all ke\n\
 compute rot all erotate/sphere\n\
 variable kepn equal (c_ke+c_rot)/atoms\n\
-variable crit equal v_kepn/{ke_ref:?}+(time<{t_gate:?})\n\
+# KE/N averaged over a window of {window} steps ({window_s:.3e} s)\n\
+fix keavg all ave/time {every} {samples} {window} v_kepn file dem.ke\n\
+variable crit equal f_keavg/{ke_ref:?}+(time<{t_gate:?})\n\
 thermo_style custom step time c_ke c_rot v_kepn atoms cpu\n\
 thermo_modify lost ignore norm no flush yes\n\
 thermo 20000\n\
 # one wall-clock cap over both runs (a run's cpu restarts at 0)\n\
 timer timeout {cap:.0} every 500\n\
 run {pour_steps}\n\
-# settle: tau = {tau2:?} s until KE/N < ke_ref (or the time cap)\n\
+# settle: tau = {tau2:?} s until the window's KE/N < ke_ref (or the time cap)\n\
 unfix drag\n\
 fix drag all viscous {drag2}\n\
-fix settle all halt 500 v_crit < 1.0 error continue\n\
+fix settle all halt {window} v_crit < 1.0 error continue\n\
 run 2000000000\n\
 timer timeout off\n\
 unfix drag\n\
 unfix settle\n\
+unfix keavg\n\
 run 0\n\
 print \"GRANPACK_END $(step) $(time:%.10e) $(v_kepn:%.10e) $(atoms)\"\n\
 write_dump all custom dem.dump id radius mass x y vx vy fx fy tqz modify sort id format float %.17g\n",
         g = m.g,
+        samples = DEM_KE_SAMPLES,
         cap = cap_s.ceil().max(1.0),
         tau1 = DEM_DRAG_TAU[0],
         tau2 = DEM_DRAG_TAU[1],
@@ -884,12 +929,13 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
         .sum::<f64>()
         / (0.8 * bed.container.width);
     let t_gate = (2.0 * (start_top - bed_height).max(2.0 * bed.rmax()) / g).sqrt();
+    let window = dem_ke_window(bed_height, d_mean, m_mean, bed.material.k_n);
     let write = |name: &str, text: &str| {
         let p = work.join(name);
         std::fs::write(&p, text).map_err(io(&p))
     };
     let data = lammps_data(&bed, &start, top);
-    let deck = lammps_deck(&bed, dt, ke_ref, t_gate, dem.cap_s);
+    let deck = lammps_deck(&bed, dt, ke_ref, t_gate, window, dem.cap_s);
     let same =
         |name: &str, text: &str| std::fs::read_to_string(work.join(name)).is_ok_and(|t| t == text);
     let earlier_wall = std::fs::read_to_string(work.join("dem.wall"))
@@ -930,6 +976,26 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
         .map(|v| v.parse().unwrap_or(f64::NAN))
         .collect();
     let (steps, sim_time, kepn, atoms) = (f[0] as u64, f[1], f[2], f[3] as usize);
+    // Settled: the halt fired (its value is the window's mean KE/N over
+    // ke_ref); otherwise the last window's mean from `dem.ke`.
+    let halt = log.lines().find_map(|l| {
+        let rest = l.strip_prefix("Fix halt condition for fix-id settle met on step ")?;
+        let v = rest
+            .split_once(" with value ")?
+            .1
+            .split_whitespace()
+            .next()?;
+        v.parse::<f64>().ok()
+    });
+    let last_window = std::fs::read_to_string(work.join("dem.ke"))
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .rev()
+                .find(|l| !l.starts_with('#') && !l.trim().is_empty())
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<f64>().ok())
+        });
+    let ke_window = halt.map(|v| v * ke_ref).or(last_window).unwrap_or(kepn);
     // LAMMPS's "% CPU use" of its runs: the lowest says how much of a core
     // a loaded machine left it.
     let cpu_share = log
@@ -1009,13 +1075,14 @@ pub fn run_dem(settings: &GenerateSettings, dem: &DemSettings, work: &Path) -> R
     let pressed: Vec<f64> = ov.iter().copied().filter(|o| *o > 0.0).collect();
     Ok(DemResult {
         n: bed.disks.len(),
-        settled: kepn < ke_ref,
+        settled: halt.is_some_and(|v| v < 1.0),
         ke_tol: dem.ke_tol,
         wall_s,
         sim_time_s: sim_time,
         steps,
         dt,
-        ke_over_mgd: kepn / (m_mean * g * d_mean),
+        ke_over_mgd: ke_window / (m_mean * g * d_mean),
+        ke_window_s: window,
         packing_fraction: settled_bed.metrics.packing_fraction,
         max_residual: max_res,
         max_overlap_over_r: pressed.iter().copied().fold(0.0, f64::max),
@@ -1268,13 +1335,14 @@ impl Table1 {
                 let rate = r.steps as f64 / r.wall_s.max(1e-9);
                 writeln!(
                     w,
-                    "- DEM: {} disks (the granpack bed's radii, same seed) in the same container. Loose start: in placement order, rows across the width, each disk dropped straight down onto those below without rolling and left 5 % of its radius apart (solid fraction {:.3} up to the start's top). Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, and a drag m v / tau on every grain (`fix viscous` scaled over {} mass classes: one damping time for all sizes; tau = {} s while the start falls, then {} s; no force at rest, removed before the final force evaluation). Time step {:.3e} s (1/10 of the lightest pair's contact time), {} steps ({:.0} steps/s{}), {:.4} s simulated; {}; final KE/N = {:.2e} m g d (criterion {:e}){}.",
+                    "- DEM: {} disks (the granpack bed's radii, same seed) in the same container. Loose start: in placement order, rows across the width, each disk dropped straight down onto those below without rolling and left 5 % of its radius apart (solid fraction {:.3} up to the start's top). Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, and a drag m v / tau on every grain (`fix viscous` scaled over {} mass classes: one damping time for all sizes; tau = {} s while the start falls, then {} s; no force at rest, removed before the final force evaluation). Time step {:.3e} s (1/{:.0} of the lightest pair's contact time), {} steps ({:.0} steps/s{}), {:.4} s simulated; {}; KE/N = {:.2e} m g d averaged over the last {:.2} ms (criterion {:e}, on the mean over windows of that length, twice the estimated period of the bed's slowest elastic mode){}.",
                     r.n,
                     r.start_fraction,
                     DEM_CLASSES,
                     DEM_DRAG_TAU[0],
                     DEM_DRAG_TAU[1],
                     r.dt,
+                    1.0 / DEM_DT_FRACTION,
                     r.steps,
                     rate,
                     r.cpu_share.map_or(String::new(), |c| format!(
@@ -1287,6 +1355,7 @@ impl Table1 {
                         "stopped at the wall-clock cap, not settled: its packing fraction, overlaps and residual describe grains still moving"
                     },
                     r.ke_over_mgd,
+                    r.ke_window_s * 1e3,
                     r.ke_tol,
                     if r.lost > 0 {
                         format!(", {} atoms lost", r.lost)

@@ -252,7 +252,7 @@ fn lammps_deck_uses_the_beds_material_and_walls() {
         granpack::Model::None,
     );
     let (bed, _) = granpack::pipeline::generate(&s, false).unwrap();
-    let deck = paper::lammps_deck(&bed, 1e-8, 1e-17, 0.01, 30.0);
+    let deck = paper::lammps_deck(&bed, 1e-8, 1e-17, 0.01, 1e-4, 30.0);
     for needle in [
         "units si",
         "dimension 2",
@@ -267,7 +267,12 @@ fn lammps_deck_uses_the_beds_material_and_walls() {
         "fix drag all viscous",
         "\nrun 100000",
         "timer timeout off\n",
-        "unfix drag\nunfix settle\nrun 0\nprint",
+        "unfix drag\nunfix settle\nunfix keavg\nrun 0\nprint",
+        // KE/N averaged over the window (1e-4 s = 10000 steps of 1e-8 s,
+        // 80 samples of every 125 steps), checked once per window.
+        "fix keavg all ave/time 125 80 10000 v_kepn file dem.ke",
+        "variable crit equal f_keavg/",
+        "fix settle all halt 10000 v_crit < 1.0 error continue",
     ] {
         assert!(deck.contains(needle), "deck lacks {needle:?}:\n{deck}");
     }
