@@ -247,7 +247,8 @@ pub struct TablesArgs {
     #[arg(long)]
     pub dem_n: Option<usize>,
     /// Wall-clock cap of the DEM run in seconds (the deck's `timer timeout`; the 1000-disk
-    /// pour settles in ~0.1 s simulated, ~800k steps: ~70 s on a free core, ~220 s at half).
+    /// pour settles after 760480 steps: 221 s at half a core here, ~60 s at the ~14k steps/s
+    /// of a free one).
     #[arg(long, default_value_t = 600.0)]
     pub dem_cap: f64,
     /// Reuse the DEM run in OUT/dem if its deck and data are identical (the table says so).

@@ -1335,7 +1335,7 @@ impl Table1 {
                 let rate = r.steps as f64 / r.wall_s.max(1e-9);
                 writeln!(
                     w,
-                    "- DEM: {} disks (the granpack bed's radii, same seed) in the same container. Loose start: in placement order, rows across the width, each disk dropped straight down onto those below without rolling and left 5 % of its radius apart (solid fraction {:.3} up to the start's top). Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, and a drag m v / tau on every grain (`fix viscous` scaled over {} mass classes: one damping time for all sizes; tau = {} s while the start falls, then {} s; no force at rest, removed before the final force evaluation). Time step {:.3e} s (1/{:.0} of the lightest pair's contact time), {} steps ({:.0} steps/s{}), {:.4} s simulated; {}; KE/N = {:.2e} m g d averaged over the last {:.2} ms (criterion {:e}, on the mean over windows of that length, twice the estimated period of the bed's slowest elastic mode){}.",
+                    "- DEM: {} disks (the granpack bed's radii, same seed) in the same container. Loose start: in placement order, rows across the width, each disk dropped straight down onto those below without rolling and left 5 % of its radius apart (solid fraction {:.3} up to the start's top). Hookean contacts with history (same k_n, k_t = 2/7 k_n, mu), granular walls, normal damping 1/10 critical for the lightest pair, and a drag m v / tau on every grain (`fix viscous` scaled over {} mass classes: one damping time for all sizes; tau = {} s while the start falls, then {} s; no force at rest, removed before the final force evaluation). Time step {:.3e} s (1/{:.0} of the lightest pair's contact time), {} steps ({:.0} steps/s{}), {:.4} s simulated; {}; KE/N = {:.2e} m g d averaged over the last {:.2} ms (criterion {:e}, on the mean over windows of that length, twice the estimated period of the bed's slowest elastic mode){}. The run is deterministic (a rerun of the same deck takes the same steps; only its wall-clock time depends on the machine's load).",
                     r.n,
                     r.start_fraction,
                     DEM_CLASSES,
@@ -2537,7 +2537,7 @@ pub fn write_readme(ts: &TablesSettings, r: &Report, w: &mut dyn Write) -> std::
     include(w, &|w| r.table1.write_md("", w))?;
     writeln!(
         w,
-        "\nDifferences from the draft: the draft's DEM (\"cooling\") time is a bound (>3600 s); here the DEM is a LAMMPS pour-and-settle of the very same radii in the same container, stopped when KE/N < 1e-8 m g d (mean m, mean d) or at a time cap, with its packing fraction measured by granpack on the final positions. The complexity row is measured (slope of ln t against ln N over the sizes in `tables/scaling.csv`), not asserted.\n"
+        "\nDifferences from the draft: the draft's DEM (\"cooling\") time is a bound (>3600 s); here the DEM is a LAMMPS pour-and-settle of the very same radii in the same container, stopped when KE/N (mean m, mean d), averaged over windows of twice the bed's slowest elastic period, is below 1e-8 m g d, or at a time cap, with its packing fraction measured by granpack on the final positions. The complexity row is measured (slope of ln t against ln N over the sizes in `tables/scaling.csv`), not asserted.\n"
     )?;
     writeln!(w, "## Table 2: size distributions\n")?;
     include(w, &|w| write_table2_md(&r.table2, ts.n, w))?;
