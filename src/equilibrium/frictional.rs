@@ -276,7 +276,7 @@ impl<'a> Solve<'a> {
             let p = self.linearise();
             let step = match self.solver {
                 SolverKind::Qp => self.step_qp(&p),
-                _ => self.step_admm(&p),
+                _ => self.step_scalable(&p),
             };
             let pol = match step {
                 Step::Solved(pol) => pol,
@@ -393,15 +393,7 @@ impl<'a> Solve<'a> {
             let step = if self.solver == SolverKind::Qp {
                 self.step_qp(&p)
             } else {
-                let first = if self.classes.is_none() {
-                    self.step_ipm(&p)
-                } else {
-                    None
-                };
-                match first {
-                    Some(s) => s,
-                    None => self.step_admm(&p),
-                }
+                self.step_scalable(&p)
             };
             let pol = match step {
                 Step::Solved(pol) => pol,
@@ -683,6 +675,30 @@ impl<'a> Solve<'a> {
             return None;
         }
         Some(Step::Solved(pol))
+    }
+
+    /// A step of the scalable method: the warm polish from the previous
+    /// classes; where there are none or they do not settle (a large change
+    /// of geometry flips hundreds of classes and the repair cascades), the
+    /// interior-point solve from scratch; where that does not settle (an
+    /// infeasible or degenerate program), Clarabel on beds small enough for
+    /// it (a certificate in ~0.1 s at 1e3 disks where ADMM needs its
+    /// iteration cap), ADMM above.
+    fn step_scalable(&mut self, p: &Problem) -> Step {
+        match self.step_warm(p) {
+            Some(Ok(pol)) => return Step::Solved(pol),
+            Some(Err(e)) => return Step::Failed(Status::NumericalFailure, e),
+            None => {}
+        }
+        if let Some(s) = self.step_ipm(p) {
+            return s;
+        }
+        // Neither route below starts from the classes that failed.
+        self.classes = None;
+        if self.bed.disks.len() <= LP_CHECK_MAX_DISKS {
+            return self.step_qp(p);
+        }
+        self.step_admm(p)
     }
 
     /// Warm-started polish from the previous classes; ADMM (warm-started)

@@ -53,10 +53,10 @@ pub(crate) fn solve(
     let nd = 3 * p.op.n_disks;
     let (mu, kappa) = (p.mu, p.kappa);
     let m = 2 * nc;
-    // Start: the all-sticking elastic forces (the least-energy balanced
-    // forces without cones, one solve), pushed inside the cones by raising
-    // normal forces; unit multipliers scaled to the forces.
+    // The all-sticking elastic forces: the least-energy balanced forces
+    // without cones, one solve.
     let mut f = vec![0.0; 2 * nc];
+    let start_y;
     {
         stiff.factor_blocks(&p.op, &vec![[1.0, 0.0, kappa]; nc], REL_SHIFT)?;
         let mut lambda = p.b.clone();
@@ -65,16 +65,28 @@ pub(crate) fn solve(
         for c in 0..nc {
             f[2 * c + 1] *= kappa;
         }
+        start_y = lambda;
     }
     let fmean = f.chunks_exact(2).map(|c| c[0].abs()).sum::<f64>() / nc.max(1) as f64;
-    for c in 0..nc {
-        let margin = 0.1 * f[2 * c].abs().max(fmean).max(1e-3);
-        f[2 * c] = f[2 * c].max((f[2 * c + 1].abs() + margin) / mu);
-    }
     let mut y = vec![0.0; nd];
     let mut s = vec![0.0; m];
+    let mut z = vec![0.0; m];
+    // Start at the elastic solution (balanced: no primal residual; its
+    // multipliers make the dual one vanish too), with the slacks of the
+    // cone rows it violates raised to, and their multipliers set at, a
+    // fraction of the contact's friction limit: about half as many
+    // iterations as a start pushed inside the cones (measured 13-16 vs
+    // 21-24 at 1e3 disks, 22 vs 44 at 1e4).
+    y.copy_from_slice(&start_y);
     cone_rows(&f, mu, &mut s);
-    let mut z: Vec<f64> = s.iter().map(|v| 1.0 / v.max(1e-300)).collect();
+    for c in 0..nc {
+        let tau = mu * f[2 * c].abs().max(fmean);
+        for k in [2 * c, 2 * c + 1] {
+            let v = s[k];
+            s[k] = v.max(tau);
+            z[k] = (-v).max(tau);
+        }
+    }
     let bnorm = p.b.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(1e-300);
     let anorm = p.a.iter().fold(0.0f64, |a, v| a.max(v.abs()));
     let mut r_d = vec![0.0; 2 * nc];
@@ -84,9 +96,13 @@ pub(crate) fn solve(
     let mut work_f = vec![0.0; 2 * nc];
     let mut bt_y = vec![0.0; 2 * nc];
     let mut rhs = vec![0.0; nd];
-    let (mut df, mut ds, mut dz) = (vec![0.0; 2 * nc], vec![0.0; m], vec![0.0; m]);
-    let (mut df_a, mut ds_a, mut dz_a) = (vec![0.0; 2 * nc], vec![0.0; m], vec![0.0; m]);
-    let mut dy = vec![0.0; nd];
+    let (mut aff, mut step, mut fix) = (
+        Direction::new(nc, nd),
+        Direction::new(nc, nd),
+        Direction::new(nc, nd),
+    );
+    let mut res = Direction::new(nc, nd);
+    let (mut neg_r_d, mut neg_r_p, mut neg_r_s) = (vec![0.0; 2 * nc], vec![0.0; nd], vec![0.0; m]);
     let mut rc = vec![0.0; m];
     let mut best = (f64::INFINITY, Vec::new(), Vec::new());
     let mut iterations = 0;
@@ -138,62 +154,98 @@ pub(crate) fn solve(
                 w_inv[c] = [wtt / det, -wnt / det, wnn / det];
             }
             stiff.factor_blocks(&p.op, &w_inv, REL_SHIFT)?;
-            let mut direction =
-                |rc: &[f64], df: &mut [f64], ds: &mut [f64], dz: &mut [f64], dy: &mut [f64]| {
-                    // q = -r_d + A^T S^-1 (rc - Z r_s).
-                    for c in 0..nc {
-                        let t1 = (rc[2 * c] - z[2 * c] * r_s[2 * c]) / s[2 * c];
-                        let t2 = (rc[2 * c + 1] - z[2 * c + 1] * r_s[2 * c + 1]) / s[2 * c + 1];
-                        work_f[2 * c] = -r_d[2 * c] + mu * (t1 + t2);
-                        work_f[2 * c + 1] = -r_d[2 * c + 1] + (t2 - t1);
-                    }
-                    // W^-1 q, then (B W^-1 B^T) dy = -r_p - B W^-1 q.
-                    apply_blocks(&w_inv, &mut work_f);
-                    p.op.apply(&work_f, &mut rhs);
-                    for (r, rp) in rhs.iter_mut().zip(&r_p) {
-                        *r = -rp - *r;
-                    }
-                    stiff.solve_in_place(&mut rhs);
-                    dy.copy_from_slice(&rhs);
-                    // df = W^-1 (q + B^T dy) = W^-1 q + W^-1 B^T dy.
-                    p.op.apply_t(dy, df);
-                    apply_blocks(&w_inv, df);
-                    for (d, w) in df.iter_mut().zip(&work_f) {
-                        *d += w;
-                    }
-                    // ds = A df + r_s; dz = S^-1 (rc - Z ds).
-                    cone_rows(df, mu, ds);
-                    for k in 0..m {
-                        ds[k] += r_s[k];
-                        dz[k] = (rc[k] - z[k] * ds[k]) / s[k];
-                    }
-                };
+            // The Newton system
+            //   C^-1 df - B^T dy - A^T dz = e_d,  B df = e_p,
+            //   A df - ds = e_s,                  Z ds + S dz = e_c,
+            // reduced to (B W^-1 B^T) dy = e_p - B W^-1 q with
+            // q = e_d + A^T S^-1 (e_c + Z e_s). Near the end W spans ~12
+            // decades and the reduction loses the dual residual; one step of
+            // iterative refinement on the full system restores it.
+            let mut reduced = |e: [&[f64]; 4], d: &mut Direction| {
+                let [e_d, e_p, e_s, e_c] = e;
+                for c in 0..nc {
+                    let t1 = (e_c[2 * c] + z[2 * c] * e_s[2 * c]) / s[2 * c];
+                    let t2 = (e_c[2 * c + 1] + z[2 * c + 1] * e_s[2 * c + 1]) / s[2 * c + 1];
+                    work_f[2 * c] = e_d[2 * c] + mu * (t1 + t2);
+                    work_f[2 * c + 1] = e_d[2 * c + 1] + (t2 - t1);
+                }
+                apply_blocks(&w_inv, &mut work_f);
+                p.op.apply(&work_f, &mut rhs);
+                for (r, ep) in rhs.iter_mut().zip(e_p) {
+                    *r = ep - *r;
+                }
+                stiff.solve_in_place(&mut rhs);
+                d.y.copy_from_slice(&rhs);
+                p.op.apply_t(&d.y, &mut d.f);
+                apply_blocks(&w_inv, &mut d.f);
+                for (v, w) in d.f.iter_mut().zip(&work_f) {
+                    *v += w;
+                }
+                cone_rows(&d.f, mu, &mut d.s);
+                for k in 0..m {
+                    d.s[k] -= e_s[k];
+                    d.z[k] = (e_c[k] - z[k] * d.s[k]) / s[k];
+                }
+            };
+            let mut direction = |e: [&[f64]; 4], d: &mut Direction, fix: &mut Direction| {
+                reduced(e, d);
+                let [e_d, e_p, e_s, e_c] = e;
+                // Residuals of the full system at d.
+                p.op.apply_t(&d.y, &mut fix.f);
+                for c in 0..nc {
+                    let (z1, z2) = (d.z[2 * c], d.z[2 * c + 1]);
+                    res.d[2 * c] = e_d[2 * c] - (d.f[2 * c] - fix.f[2 * c] - mu * (z1 + z2));
+                    res.d[2 * c + 1] =
+                        e_d[2 * c + 1] - (d.f[2 * c + 1] / kappa - fix.f[2 * c + 1] - (z2 - z1));
+                }
+                p.op.apply(&d.f, &mut res.p);
+                for (r, ep) in res.p.iter_mut().zip(e_p) {
+                    *r = ep - *r;
+                }
+                cone_rows(&d.f, mu, &mut res.s);
+                for k in 0..m {
+                    res.s[k] = e_s[k] - (res.s[k] - d.s[k]);
+                    res.c[k] = e_c[k] - (z[k] * d.s[k] + s[k] * d.z[k]);
+                }
+                reduced([&res.d, &res.p, &res.s, &res.c], fix);
+                d.add(fix);
+            };
+            for k in 0..m {
+                neg_r_s[k] = -r_s[k];
+            }
+            for (v, r) in neg_r_d.iter_mut().zip(&r_d) {
+                *v = -r;
+            }
+            for (v, r) in neg_r_p.iter_mut().zip(&r_p) {
+                *v = -r;
+            }
             // Predictor.
             for k in 0..m {
                 rc[k] = -s[k] * z[k];
             }
-            direction(&rc, &mut df_a, &mut ds_a, &mut dz_a, &mut dy);
-            let a_aff = max_step(&s, &ds_a).min(max_step(&z, &dz_a)).min(1.0);
+            direction([&neg_r_d, &neg_r_p, &neg_r_s, &rc], &mut aff, &mut fix);
+            let a_aff = max_step(&s, &aff.s).min(max_step(&z, &aff.z)).min(1.0);
             let gap_aff: f64 = (0..m)
-                .map(|k| (s[k] + a_aff * ds_a[k]) * (z[k] + a_aff * dz_a[k]))
+                .map(|k| (s[k] + a_aff * aff.s[k]) * (z[k] + a_aff * aff.z[k]))
                 .sum::<f64>()
                 / m as f64;
             let sigma = (gap_aff / gap).powi(3).clamp(0.0, 1.0);
             // Corrector.
             for k in 0..m {
-                rc[k] = -s[k] * z[k] - ds_a[k] * dz_a[k] + sigma * gap;
+                rc[k] = -s[k] * z[k] - aff.s[k] * aff.z[k] + sigma * gap;
             }
-            direction(&rc, &mut df, &mut ds, &mut dz, &mut dy);
-            let alpha = (STEP_TO_BOUNDARY * max_step(&s, &ds).min(max_step(&z, &dz))).min(1.0);
-            for (v, d) in f.iter_mut().zip(&df) {
+            direction([&neg_r_d, &neg_r_p, &neg_r_s, &rc], &mut step, &mut fix);
+            let alpha =
+                (STEP_TO_BOUNDARY * max_step(&s, &step.s).min(max_step(&z, &step.z))).min(1.0);
+            for (v, d) in f.iter_mut().zip(&step.f) {
                 *v += alpha * d;
             }
-            for (v, d) in y.iter_mut().zip(&dy) {
+            for (v, d) in y.iter_mut().zip(&step.y) {
                 *v += alpha * d;
             }
             for k in 0..m {
-                s[k] += alpha * ds[k];
-                z[k] += alpha * dz[k];
+                s[k] += alpha * step.s[k];
+                z[k] += alpha * step.z[k];
             }
         }
         Ok(())
@@ -207,6 +259,46 @@ pub(crate) fn solve(
         iterations,
         converged,
     })
+}
+
+/// A Newton direction (or the residuals of one): forces, displacements,
+/// slacks and multipliers.
+struct Direction {
+    f: Vec<f64>,
+    y: Vec<f64>,
+    s: Vec<f64>,
+    z: Vec<f64>,
+    /// The complementarity rows (residuals only).
+    c: Vec<f64>,
+    /// The balance rows (residuals only).
+    p: Vec<f64>,
+    /// The dual rows (residuals only).
+    d: Vec<f64>,
+}
+
+impl Direction {
+    fn new(nc: usize, nd: usize) -> Self {
+        Direction {
+            f: vec![0.0; 2 * nc],
+            y: vec![0.0; nd],
+            s: vec![0.0; 2 * nc],
+            z: vec![0.0; 2 * nc],
+            c: vec![0.0; 2 * nc],
+            p: vec![0.0; nd],
+            d: vec![0.0; 2 * nc],
+        }
+    }
+
+    fn add(&mut self, o: &Direction) {
+        for (a, b) in [
+            (&mut self.f, &o.f),
+            (&mut self.y, &o.y),
+            (&mut self.s, &o.s),
+            (&mut self.z, &o.z),
+        ] {
+            a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
+        }
+    }
 }
 
 /// Classes from the slacks and multipliers of the two half-planes.

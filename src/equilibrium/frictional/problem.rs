@@ -224,7 +224,9 @@ pub(crate) fn polish(
         }
         // The class set must also be able to carry the load (a set that
         // leaves a disk unsupported has no balanced solution).
-        let balanced = residual <= 100.0 * target;
+        // Balanced well inside the caller's tolerance (target is 1e-3 of
+        // it; at 1e4 disks the refinement stalls near 3e-10).
+        let balanced = residual <= 500.0 * target;
         if !changed {
             return Ok(Polished {
                 f,
