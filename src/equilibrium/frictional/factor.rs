@@ -5,6 +5,7 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
     factorize_symbolic_cholesky,
@@ -118,7 +119,13 @@ impl Stiffness {
             pattern.as_ref(),
             Side::Lower,
             SymmetricOrdering::Amd,
-            CholeskySymbolicParams::default(),
+            CholeskySymbolicParams {
+                // faer's flop heuristic picks the simplicial variant below
+                // ~1e4 disks, where it spends ~half of a 1e3-disk solve;
+                // the 3 x 3 disk blocks make supernodes from the start.
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+                ..Default::default()
+            },
         )
         .map_err(|e| format!("symbolic factorisation: {e:?}"))?;
         // Threads only pay off on large factors; on a shared 2-core machine
