@@ -3,6 +3,7 @@
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use granpack::Model;
+use granpack::equilibrium::SolverKind;
 use granpack::pipeline::{GenerateSettings, stage1_packing};
 
 fn settings(n: usize, model: Model) -> GenerateSettings {
@@ -30,17 +31,23 @@ fn stage1_bench(c: &mut Criterion) {
 fn stage2_bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("pipeline");
     g.sample_size(10);
-    for model in [Model::Frictional, Model::Contact, Model::Bonded] {
-        for n in [1_000usize, 10_000] {
-            let s = settings(n, model);
-            // Only bench what runs: a model not built in this version is skipped.
-            if granpack::pipeline::generate(&s, false).is_err() {
-                continue;
-            }
-            g.bench_with_input(BenchmarkId::new(model.name(), n), &s, |b, s| {
-                b.iter(|| granpack::pipeline::generate(s, false).unwrap())
-            });
-        }
+    // Each model with each of its solvers at the sizes that finish within a
+    // bench's budget here (the README's tables give the larger ones, timed
+    // once: frictional 3e3 takes ~1 min, contact/newton 1e3 ~50 s, and
+    // contact/qp stops at its iteration cap at 100 disks).
+    let cases = [
+        (Model::Frictional, SolverKind::Admm, 1_000usize),
+        (Model::Frictional, SolverKind::Qp, 1_000),
+        (Model::Contact, SolverKind::Newton, 100),
+        (Model::Bonded, SolverKind::Newton, 1_000),
+    ];
+    for (model, solver, n) in cases {
+        let mut s = settings(n, model);
+        s.equilibrium.solver = Some(solver);
+        let id = BenchmarkId::new(format!("{}/{}", model.name(), solver.name()), n);
+        g.bench_with_input(id, &s, |b, s| {
+            b.iter(|| granpack::pipeline::generate(s, false).unwrap())
+        });
     }
     g.finish();
 }
