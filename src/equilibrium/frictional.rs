@@ -696,7 +696,12 @@ impl<'a> Solve<'a> {
         // Neither route below starts from the classes that failed.
         self.classes = None;
         if self.bed.disks.len() <= LP_CHECK_MAX_DISKS {
-            return self.step_qp(p);
+            match self.step_qp(p) {
+                // Clarabel's classes can defeat the polish too (degenerate
+                // contacts); ADMM settles those.
+                Step::Failed(..) => self.classes = None,
+                s => return s,
+            }
         }
         self.step_admm(p)
     }
