@@ -121,7 +121,7 @@ use std::collections::BinaryHeap;
 
 use crate::bed::Support;
 use crate::container::Wall;
-use crate::grid::{Grid, SlotGrid};
+use crate::grid::{DiskSlotGrid, Grid};
 
 /// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
 const LEFT: u32 = 0;
@@ -232,7 +232,7 @@ struct Front {
     supports: Vec<[u32; 2]>,
     next: Vec<u32>,
     prev: Vec<u32>,
-    grid: SlotGrid,
+    grid: DiskSlotGrid,
     rmax: f64,
     valley: Vec<bool>,
     fallback: Vec<bool>,
@@ -253,7 +253,7 @@ impl Front {
             supports: Vec::with_capacity(capacity),
             next: Vec::with_capacity(capacity + FIRST_DISK as usize),
             prev: Vec::with_capacity(capacity + FIRST_DISK as usize),
-            grid: SlotGrid::new(width, 2.0 * rmax),
+            grid: DiskSlotGrid::new(width, 2.0 * rmax),
             rmax,
             valley: Vec::with_capacity(capacity),
             fallback: Vec::with_capacity(capacity),
@@ -359,27 +359,8 @@ impl Front {
         {
             return true;
         }
-        let (xy, radius) = (&self.xy, &self.r);
-        // One length for both, so one bounds check serves both loads.
-        let n = xy.len().min(radius.len());
-        let (xy, radius) = (&xy[..n], &radius[..n]);
-        let overlaps = |e: u32| {
-            let [cx, cy] = xy[e as usize];
-            let lim = (radius[e as usize] + r) * (1.0 - TOL);
-            let (dx, dy) = (cx - x, cy - y);
-            dx * dx + dy * dy < lim * lim
-        };
-        self.grid.any_within(x, y, r + self.rmax, |ids| {
-            // Every slot is tested (free ones hold the left wall, at
-            // infinity): no branch on how full a cell is. The supports touch
-            // the candidate, so they seldom pass the test; they are excluded
-            // only when something did.
-            let mut hit = false;
-            for &e in ids {
-                hit |= overlaps(e);
-            }
-            hit && ids.iter().any(|&e| e != a && e != b && overlaps(e))
-        })
+        self.grid
+            .any_overlap(x, y, r, r + self.rmax, 1.0 - TOL, [a, b])
     }
 
     /// Whether the disk `(x, y, r)` overlaps entity `e` (the same test as
@@ -557,7 +538,7 @@ impl Front {
         self.valley.push(c.valley);
         self.fallback.push(c.fallback);
         self.stats.valley_rests += c.valley as usize;
-        self.grid.insert(e, c.x, c.y);
+        self.grid.insert(e, c.x, c.y, r);
         e
     }
 
@@ -621,6 +602,18 @@ pub fn pack(
         Radii::Lazy(_) => 1024,
     };
     let mut f = Front::new(width, rmax, settings.repose_deg, capacity);
+    // Reserve the grid's rows up front, generously (at packing fraction 0.5,
+    // or up to the height limit): growing it by reallocation copied ~5 times
+    // its final size (measured ~20 % of stage 1 at 1e6 disks); rows reserved
+    // but never reached are never touched, so they cost no resident memory.
+    let bed_height = match &radii {
+        Radii::List(r) => {
+            let area: f64 = r.iter().map(|r| std::f64::consts::PI * r * r).sum();
+            area / (0.5 * width) + 2.0 * rmax
+        }
+        Radii::Lazy(_) => settings.height.unwrap_or(0.0) + 2.0 * rmax,
+    };
+    f.grid.reserve_height(bed_height);
     let mut next_radius: Box<dyn FnMut(usize) -> Result<Option<f64>> + '_> = match radii {
         Radii::List(list) => Box::new(move |k| Ok(list.get(k).copied())),
         Radii::Lazy(draw) => Box::new(move |_| draw()),

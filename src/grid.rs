@@ -336,3 +336,233 @@ impl SlotGrid {
         false
     }
 }
+
+/// The disks of one [`DiskSlotGrid`] cell, coordinates in lanes (x of every
+/// slot, then y, then r) so that the overlap test of a cell is one
+/// vectorised pass with no loads through ids. A free slot is at infinity
+/// with radius 0 and overlaps nothing.
+#[derive(Debug, Clone, Copy)]
+struct Lanes {
+    x: [f64; SLOTS],
+    y: [f64; SLOTS],
+    r: [f64; SLOTS],
+}
+
+const FREE: Lanes = Lanes {
+    x: [f64::INFINITY; SLOTS],
+    y: [f64::INFINITY; SLOTS],
+    r: [0.0; SLOTS],
+};
+
+/// A disk beyond the [`SLOTS`] of its cell.
+#[derive(Debug, Clone, Copy)]
+struct Spilled {
+    x: f64,
+    y: f64,
+    r: f64,
+    id: u32,
+    next: u32,
+}
+
+/// Whether `(cx, cy, cr)` overlaps `(x, y, r)`: closer than `(cr + r) shrink`.
+#[inline(always)]
+fn overlaps(cx: f64, cy: f64, cr: f64, x: f64, y: f64, r: f64, shrink: f64) -> bool {
+    let lim = (cr + r) * shrink;
+    let (dx, dy) = (cx - x, cy - y);
+    dx * dx + dy * dy < lim * lim
+}
+
+/// Stage 1's overlap grid: like [`SlotGrid`] ([`SLOTS`] per cell inline,
+/// row-major, the rest spilled), but each slot also holds its disk's centre
+/// and radius, so that "does this candidate overlap anything" reads a few
+/// contiguous cells and tests four slots at a time, instead of loading each
+/// id's disk from the disk arrays (measured: that test was ~20 % of stage
+/// 1). Costs ~37 B per disk at 0.32 cells per disk (normal sizes, cell side
+/// `2 rmax`), against ~7 for [`SlotGrid`].
+#[derive(Debug, Clone)]
+pub struct DiskSlotGrid {
+    inv_cell: f64,
+    cols: usize,
+    /// Rows allocated: `ids.len() / cols`, kept to spare a division per query.
+    rows: usize,
+    lanes: Vec<Lanes>,
+    /// The slots' ids, 0 when free.
+    ids: Vec<[u32; SLOTS]>,
+    /// Per cell: first entry of its spill list in `spill`, `NONE` when none.
+    spill_head: Vec<u32>,
+    spill: Vec<Spilled>,
+}
+
+impl DiskSlotGrid {
+    /// An empty grid for a container of `width` with cells of side `cell`.
+    pub fn new(width: f64, cell: f64) -> Self {
+        DiskSlotGrid {
+            inv_cell: 1.0 / cell,
+            cols: ((width / cell).ceil() as usize).max(1),
+            rows: 0,
+            lanes: Vec::new(),
+            ids: Vec::new(),
+            spill_head: Vec::new(),
+            spill: Vec::new(),
+        }
+    }
+
+    #[inline]
+    fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
+        (
+            ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1),
+            (y * self.inv_cell).max(0.0) as usize,
+        )
+    }
+
+    /// Reserves the rows up to height `height` (m), so that inserts below it
+    /// never reallocate. Capped at 2^28 cells; a non-finite height reserves none.
+    pub fn reserve_height(&mut self, height: f64) {
+        if !(height.is_finite() && height > 0.0) {
+            return;
+        }
+        let cells = ((height * self.inv_cell).ceil() + 1.0) * self.cols as f64;
+        let cells = (cells.min((1u64 << 28) as f64) as usize).saturating_sub(self.ids.len());
+        self.lanes.reserve_exact(cells);
+        self.ids.reserve_exact(cells);
+        self.spill_head.reserve_exact(cells);
+    }
+
+    /// Adds disk `id` (not 0) centred at `(x, y)` with radius `r`.
+    pub fn insert(&mut self, id: u32, x: f64, y: f64, r: f64) {
+        debug_assert_ne!(id, 0);
+        let (c, row) = self.cell_of(x, y);
+        let needed = (row + 1) * self.cols;
+        if self.ids.len() < needed {
+            // Grow by a quarter at least: amortised O(1) with little overshoot.
+            let target = needed.max(self.ids.len() + self.ids.len() / 4);
+            self.lanes.reserve_exact(target - self.lanes.len());
+            self.ids.reserve_exact(target - self.ids.len());
+            self.spill_head
+                .reserve_exact(target - self.spill_head.len());
+            self.lanes.resize(needed, FREE);
+            self.ids.resize(needed, [0; SLOTS]);
+            self.spill_head.resize(needed, NONE);
+            self.rows = row + 1;
+        }
+        let cell = row * self.cols + c;
+        if let Some(k) = self.ids[cell].iter().position(|&s| s == 0) {
+            self.ids[cell][k] = id;
+            let l = &mut self.lanes[cell];
+            (l.x[k], l.y[k], l.r[k]) = (x, y, r);
+        } else {
+            self.spill.push(Spilled {
+                x,
+                y,
+                r,
+                id,
+                next: self.spill_head[cell],
+            });
+            self.spill_head[cell] = (self.spill.len() - 1) as u32;
+        }
+    }
+
+    /// Whether the disk `(x, y, r)` overlaps a disk of the grid other than
+    /// `a` and `b`: one closer than `(r + its radius) shrink`. Looks at the
+    /// cells that overlap the square of half side `reach` around `(x, y)`,
+    /// so `reach` must be at least `r` plus the largest radius.
+    #[inline]
+    pub fn any_overlap(
+        &self,
+        x: f64,
+        y: f64,
+        r: f64,
+        reach: f64,
+        shrink: f64,
+        [a, b]: [u32; 2],
+    ) -> bool {
+        if self.rows == 0 {
+            return false;
+        }
+        let (c0, r0) = self.cell_of(x - reach, y - reach);
+        let (c1, r1) = self.cell_of(x + reach, y + reach);
+        let r1 = r1.min(self.rows - 1);
+        for row in r0..=r1 {
+            let (lo, hi) = (row * self.cols + c0, row * self.cols + c1);
+            for (lanes, ids) in self.lanes[lo..=hi].iter().zip(&self.ids[lo..=hi]) {
+                // Every slot is tested, free ones too: no branch on how full a
+                // cell is. The supports touch the candidate, so they seldom
+                // pass the test; they are excluded only when something did.
+                let mut hit = false;
+                for k in 0..SLOTS {
+                    hit |= overlaps(lanes.x[k], lanes.y[k], lanes.r[k], x, y, r, shrink);
+                }
+                if hit
+                    && (0..SLOTS).any(|k| {
+                        ids[k] != a
+                            && ids[k] != b
+                            && overlaps(lanes.x[k], lanes.y[k], lanes.r[k], x, y, r, shrink)
+                    })
+                {
+                    return true;
+                }
+            }
+            for &head in &self.spill_head[lo..=hi] {
+                let mut s = head;
+                while s != NONE {
+                    let d = &self.spill[s as usize];
+                    if d.id != a && d.id != b && overlaps(d.x, d.y, d.r, x, y, r, shrink) {
+                        return true;
+                    }
+                    s = d.next;
+                }
+            }
+        }
+        false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `any_overlap` agrees with a test of every disk, spilled cells,
+    /// excluded supports and queries near the edges included.
+    #[test]
+    fn disk_slot_grid_finds_the_overlaps_a_full_scan_finds() {
+        // A plain LCG: the test needs spread-out disks, not a distribution.
+        let mut state = 99u64;
+        let mut rnd = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (width, rmax, shrink) = (10.0, 0.25, 1.0 - 1e-9);
+        let mut disks = vec![[f64::INFINITY, f64::INFINITY, 0.0]];
+        for k in 0..600 {
+            let r = 0.02 + 0.23 * rnd();
+            // Every third disk crowds one cell, which spills.
+            let (x, y) = if k % 3 == 0 {
+                (3.0 + 0.9 * rnd(), 3.0 + 0.9 * rnd())
+            } else {
+                (width * rnd(), 12.0 * rnd())
+            };
+            disks.push([x, y, r]);
+        }
+        let mut grid = DiskSlotGrid::new(width, 2.0 * rmax);
+        grid.reserve_height(5.0);
+        for (id, &[x, y, r]) in disks.iter().enumerate().skip(1) {
+            grid.insert(id as u32, x, y, r);
+        }
+        let mut hits = 0;
+        for _ in 0..3000 {
+            let (x, y, r) = (width * rnd(), 13.0 * rnd() - 0.5, 0.05 + 0.45 * rnd());
+            let (a, b) = (1 + (rnd() * 1500.0) as u32, 1 + (rnd() * 1500.0) as u32);
+            let full = disks.iter().enumerate().skip(1).any(|(id, &[cx, cy, cr])| {
+                id as u32 != a && id as u32 != b && overlaps(cx, cy, cr, x, y, r, shrink)
+            });
+            hits += full as usize;
+            assert_eq!(grid.any_overlap(x, y, r, r + rmax, shrink, [a, b]), full);
+        }
+        assert!(
+            hits > 100 && hits < 2900,
+            "{hits} hits: the test must see both outcomes"
+        );
+    }
+}
