@@ -116,9 +116,6 @@ impl PackingSettings {
     }
 }
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use crate::bed::Support;
 use crate::container::Wall;
 use crate::grid::{DiskSlotGrid, Grid};
@@ -548,17 +545,81 @@ impl Front {
     }
 }
 
-/// Heap entry ordered by landing height, then by entity ids (deterministic
+/// Queue entry ordered by landing height, then by entity ids (deterministic
 /// ties): `order_key << 64 | a << 32 | b`, one integer comparison.
-type Entry = Reverse<u128>;
+type Entry = u128;
 
 fn entry(key: u64, a: u32, b: u32) -> Entry {
-    Reverse(((key as u128) << 64) | ((a as u128) << 32) | b as u128)
+    ((key as u128) << 64) | ((a as u128) << 32) | b as u128
 }
 
-/// Key and pocket `(a, b)` of a heap entry.
+/// Key and pocket `(a, b)` of a queue entry.
 fn parts(e: Entry) -> (u64, u32, u32) {
-    ((e.0 >> 64) as u64, (e.0 >> 32) as u32, e.0 as u32)
+    ((e >> 64) as u64, (e >> 32) as u32, e as u32)
+}
+
+/// Min-heap of pocket entries with four children per node. It pops exactly
+/// what any priority queue of the same entries pops (the least `u128`; equal
+/// entries are indistinguishable), but in half the levels of a binary heap:
+/// at ~1400 entries (1e6 disks) and two pops per disk, sifting down a binary
+/// heap was ~15 % of stage 1. A pop moves the hole down to a leaf along the
+/// least children, then sifts the last entry up from there (few steps: it
+/// came from the bottom).
+struct PocketQueue {
+    heap: Vec<Entry>,
+}
+
+impl PocketQueue {
+    fn new() -> Self {
+        PocketQueue { heap: Vec::new() }
+    }
+
+    fn push(&mut self, e: Entry) {
+        self.heap.push(e);
+        self.sift_up(self.heap.len() - 1, e);
+    }
+
+    /// Puts `e` at the hole `i` or above it.
+    #[inline]
+    fn sift_up(&mut self, mut i: usize, e: Entry) {
+        let h = &mut self.heap;
+        while i > 0 {
+            let p = (i - 1) / 4;
+            if h[p] <= e {
+                break;
+            }
+            h[i] = h[p];
+            i = p;
+        }
+        h[i] = e;
+    }
+
+    fn pop(&mut self) -> Option<Entry> {
+        let last = self.heap.pop()?;
+        let h = &mut self.heap[..];
+        let Some(&top) = h.first() else {
+            return Some(last);
+        };
+        let mut i = 0;
+        // Full families of four: the least child without branching on the
+        // comparisons (they go either way), moved up into the hole.
+        while let Some(&[a, b, c, d]) = h.get(4 * i + 1..4 * i + 5) {
+            let (ab, iab) = if b < a { (b, 2) } else { (a, 1) };
+            let (cd, icd) = if d < c { (d, 4) } else { (c, 3) };
+            let (m, im) = if cd < ab { (cd, icd) } else { (ab, iab) };
+            h[i] = m;
+            i = 4 * i + im;
+        }
+        // A last, partial family.
+        if let Some(kids) = h.get(4 * i + 1..)
+            && let Some((k, &m)) = kids.iter().enumerate().min_by_key(|&(_, &e)| e)
+        {
+            h[i] = m;
+            i = 4 * i + 1 + k;
+        }
+        self.sift_up(i, last);
+        Some(top)
+    }
 }
 
 /// The entity id `e` as a support.
@@ -622,8 +683,8 @@ pub fn pack(
     let mut fallbacks = 0;
     match settings.order {
         Order::Lowest => {
-            let mut heap: BinaryHeap<Entry> = BinaryHeap::new();
-            let push = |heap: &mut BinaryHeap<Entry>, f: &Front, a: u32, b: u32| {
+            let mut heap = PocketQueue::new();
+            let push = |heap: &mut PocketQueue, f: &Front, a: u32, b: u32| {
                 heap.push(entry(order_key(f.key(a, b, r_ref)), a, b));
             };
             push(&mut heap, &f, LEFT, BOTTOM);
@@ -967,5 +1028,39 @@ impl Packing {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+
+    /// The four-ary queue pops exactly the sequence a binary heap pops,
+    /// repeated entries and every heap size included.
+    #[test]
+    fn pocket_queue_pops_like_a_binary_heap() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut q = PocketQueue::new();
+        let mut heap = BinaryHeap::new();
+        for step in 0..200_000 {
+            if rng.random_bool(0.5) || heap.is_empty() {
+                let y = match rng.random_range(0..50) {
+                    0 => f64::INFINITY,
+                    _ => rng.random_range(-2.0..7.0),
+                };
+                let e = entry(order_key(y), rng.random_range(0..8), rng.random_range(0..8));
+                q.push(e);
+                heap.push(Reverse(e));
+            } else {
+                assert_eq!(q.pop(), heap.pop().map(|Reverse(e)| e), "step {step}");
+            }
+        }
+        while let Some(Reverse(e)) = heap.pop() {
+            assert_eq!(q.pop(), Some(e));
+        }
+        assert_eq!(q.pop(), None);
     }
 }
