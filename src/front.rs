@@ -237,7 +237,7 @@ struct Front {
 }
 
 impl Front {
-    fn new(width: f64, rmax: f64, repose_deg: f64, capacity: usize) -> Self {
+    fn new(width: f64, rmax: f64, cell: f64, repose_deg: f64, capacity: usize) -> Self {
         let mut f = Front {
             width,
             tan_repose: if repose_deg >= 90.0 {
@@ -250,7 +250,7 @@ impl Front {
             supports: Vec::with_capacity(capacity),
             next: Vec::with_capacity(capacity + FIRST_DISK as usize),
             prev: Vec::with_capacity(capacity + FIRST_DISK as usize),
-            grid: DiskSlotGrid::new(width, 2.0 * rmax),
+            grid: DiskSlotGrid::new(width, cell),
             rmax,
             valley: Vec::with_capacity(capacity),
             fallback: Vec::with_capacity(capacity),
@@ -662,17 +662,30 @@ pub fn pack(
         Radii::List(r) => r.len(),
         Radii::Lazy(_) => 1024,
     };
-    let mut f = Front::new(width, rmax, settings.repose_deg, capacity);
+    // Grid cells sized for ~3 disks each (its 4 slots) at a packing
+    // fraction near 0.8, whatever the size mix: at the usual `2 rmax` a
+    // bimodal bed has 2 disks per cell and the grid's memory per disk is
+    // twice as much (measured 109 B/disk in all for bernoulli at 1e6), while
+    // many fines per cell spill. Any side works for the overlap test, which
+    // looks `r + rmax` around a candidate.
+    let area = match &radii {
+        Radii::List(r) => Some(r.iter().map(|r| std::f64::consts::PI * r * r).sum::<f64>()),
+        Radii::Lazy(_) => None,
+    };
+    let cell = match area {
+        Some(a) if a > 0.0 && capacity > 0 => (3.2 * a / (0.8 * capacity as f64))
+            .sqrt()
+            .clamp(rmax, 4.0 * rmax),
+        _ => 2.0 * rmax,
+    };
+    let mut f = Front::new(width, rmax, cell, settings.repose_deg, capacity);
     // Reserve the grid's rows up front, generously (at packing fraction 0.5,
     // or up to the height limit): growing it by reallocation copied ~5 times
     // its final size (measured ~20 % of stage 1 at 1e6 disks); rows reserved
     // but never reached are never touched, so they cost no resident memory.
-    let bed_height = match &radii {
-        Radii::List(r) => {
-            let area: f64 = r.iter().map(|r| std::f64::consts::PI * r * r).sum();
-            area / (0.5 * width) + 2.0 * rmax
-        }
-        Radii::Lazy(_) => settings.height.unwrap_or(0.0) + 2.0 * rmax,
+    let bed_height = match area {
+        Some(a) => a / (0.5 * width) + 2.0 * rmax,
+        None => settings.height.unwrap_or(0.0) + 2.0 * rmax,
     };
     f.grid.reserve_height(bed_height);
     let mut next_radius: Box<dyn FnMut(usize) -> Result<Option<f64>> + '_> = match radii {

@@ -105,9 +105,9 @@ pub struct Cell {
 
 /// Like [`Grid`], but each cell keeps its disks' centres and radii inline, so
 /// a query reads contiguous memory instead of chasing indices into the disk
-/// arrays. Used for the contacts of a finished bed; stage 1 uses the smaller
-/// [`SlotGrid`] (this one costs ~52 B/disk at 3 disks per cell: a header and
-/// a heap block per cell).
+/// arrays. Used for the contacts of a finished bed; stage 1 uses the
+/// allocation-free [`DiskSlotGrid`] (this one costs ~52 B/disk at 3 disks per
+/// cell: a header and a heap block per cell).
 #[derive(Debug, Clone)]
 pub struct DiskGrid {
     inv_cell: f64,
@@ -227,11 +227,11 @@ impl DiskGrid {
     }
 }
 
-/// Slots per cell of a [`SlotGrid`]: at cell side `2 rmax` a normal-size bed
+/// Slots per cell of a [`SlotGrid`] or [`DiskSlotGrid`]: at cell side `2 rmax` a normal-size bed
 /// has 3.2 disks per cell and 3 % of its disks beyond the fourth (measured).
 pub const SLOTS: usize = 4;
 
-/// A grid of ids for stage 1, compact and cheap to scan: each cell holds
+/// A grid of ids, compact and cheap to scan: each cell holds
 /// [`SLOTS`] ids inline (row-major, so the cells of one row of a query are
 /// one contiguous run of ids) and the rest of its ids in a shared spill list.
 ///
@@ -239,7 +239,9 @@ pub const SLOTS: usize = 4;
 /// overlaps anything (stage 1: the left wall, stored at infinity), so a scan
 /// tests every slot without a branch on whether it is used. About 7 bytes
 /// per id in all for a normal-size bed at cell side `2 rmax` (0.32 cells per
-/// disk of 20 bytes, and the spill), and no allocation per cell.
+/// disk of 20 bytes, and the spill), and no allocation per cell. Stage 1
+/// used it until [`DiskSlotGrid`], which spends ~30 B/disk more to skip the
+/// loads through ids.
 #[derive(Debug, Clone)]
 pub struct SlotGrid {
     inv_cell: f64,
