@@ -665,9 +665,10 @@ pub fn pack(
     // Grid cells sized for ~3 disks each (its 4 slots) at a packing
     // fraction near 0.8, whatever the size mix: at the usual `2 rmax` a
     // bimodal bed has 2 disks per cell and the grid's memory per disk is
-    // twice as much (measured 109 B/disk in all for bernoulli at 1e6), while
-    // many fines per cell spill. Any side works for the overlap test, which
-    // looks `r + rmax` around a candidate.
+    // half again as much (measured 109 B/disk in all for bernoulli at 1e6),
+    // while many fines per cell spill. Any side works for the overlap test, which
+    // looks `r + rmax` around a candidate. (`min`/`max`, not `clamp`: no
+    // panic on a degenerate `rmax`.)
     let area = match &radii {
         Radii::List(r) => Some(r.iter().map(|r| std::f64::consts::PI * r * r).sum::<f64>()),
         Radii::Lazy(_) => None,
@@ -675,7 +676,8 @@ pub fn pack(
     let cell = match area {
         Some(a) if a > 0.0 && capacity > 0 => (3.2 * a / (0.8 * capacity as f64))
             .sqrt()
-            .clamp(rmax, 4.0 * rmax),
+            .min(4.0 * rmax)
+            .max(rmax),
         _ => 2.0 * rmax,
     };
     let mut f = Front::new(width, rmax, cell, settings.repose_deg, capacity);
