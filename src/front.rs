@@ -116,12 +116,9 @@ impl PackingSettings {
     }
 }
 
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
-
 use crate::bed::Support;
 use crate::container::Wall;
-use crate::grid::{Grid, SlotGrid};
+use crate::grid::{DiskSlotGrid, Grid};
 
 /// Entity ids on the front: the three walls, then disk `k` as `k + FIRST_DISK`.
 const LEFT: u32 = 0;
@@ -232,7 +229,7 @@ struct Front {
     supports: Vec<[u32; 2]>,
     next: Vec<u32>,
     prev: Vec<u32>,
-    grid: SlotGrid,
+    grid: DiskSlotGrid,
     rmax: f64,
     valley: Vec<bool>,
     fallback: Vec<bool>,
@@ -240,7 +237,7 @@ struct Front {
 }
 
 impl Front {
-    fn new(width: f64, rmax: f64, repose_deg: f64, capacity: usize) -> Self {
+    fn new(width: f64, rmax: f64, cell: f64, repose_deg: f64, capacity: usize) -> Self {
         let mut f = Front {
             width,
             tan_repose: if repose_deg >= 90.0 {
@@ -253,7 +250,7 @@ impl Front {
             supports: Vec::with_capacity(capacity),
             next: Vec::with_capacity(capacity + FIRST_DISK as usize),
             prev: Vec::with_capacity(capacity + FIRST_DISK as usize),
-            grid: SlotGrid::new(width, 2.0 * rmax),
+            grid: DiskSlotGrid::new(width, cell),
             rmax,
             valley: Vec::with_capacity(capacity),
             fallback: Vec::with_capacity(capacity),
@@ -359,27 +356,8 @@ impl Front {
         {
             return true;
         }
-        let (xy, radius) = (&self.xy, &self.r);
-        // One length for both, so one bounds check serves both loads.
-        let n = xy.len().min(radius.len());
-        let (xy, radius) = (&xy[..n], &radius[..n]);
-        let overlaps = |e: u32| {
-            let [cx, cy] = xy[e as usize];
-            let lim = (radius[e as usize] + r) * (1.0 - TOL);
-            let (dx, dy) = (cx - x, cy - y);
-            dx * dx + dy * dy < lim * lim
-        };
-        self.grid.any_within(x, y, r + self.rmax, |ids| {
-            // Every slot is tested (free ones hold the left wall, at
-            // infinity): no branch on how full a cell is. The supports touch
-            // the candidate, so they seldom pass the test; they are excluded
-            // only when something did.
-            let mut hit = false;
-            for &e in ids {
-                hit |= overlaps(e);
-            }
-            hit && ids.iter().any(|&e| e != a && e != b && overlaps(e))
-        })
+        self.grid
+            .any_overlap(x, y, r, r + self.rmax, 1.0 - TOL, [a, b])
     }
 
     /// Whether the disk `(x, y, r)` overlaps entity `e` (the same test as
@@ -557,7 +535,7 @@ impl Front {
         self.valley.push(c.valley);
         self.fallback.push(c.fallback);
         self.stats.valley_rests += c.valley as usize;
-        self.grid.insert(e, c.x, c.y);
+        self.grid.insert(e, c.x, c.y, r);
         e
     }
 
@@ -567,17 +545,81 @@ impl Front {
     }
 }
 
-/// Heap entry ordered by landing height, then by entity ids (deterministic
+/// Queue entry ordered by landing height, then by entity ids (deterministic
 /// ties): `order_key << 64 | a << 32 | b`, one integer comparison.
-type Entry = Reverse<u128>;
+type Entry = u128;
 
 fn entry(key: u64, a: u32, b: u32) -> Entry {
-    Reverse(((key as u128) << 64) | ((a as u128) << 32) | b as u128)
+    ((key as u128) << 64) | ((a as u128) << 32) | b as u128
 }
 
-/// Key and pocket `(a, b)` of a heap entry.
+/// Key and pocket `(a, b)` of a queue entry.
 fn parts(e: Entry) -> (u64, u32, u32) {
-    ((e.0 >> 64) as u64, (e.0 >> 32) as u32, e.0 as u32)
+    ((e >> 64) as u64, (e >> 32) as u32, e as u32)
+}
+
+/// Min-heap of pocket entries with four children per node. It pops exactly
+/// what any priority queue of the same entries pops (the least `u128`; equal
+/// entries are indistinguishable), but in half the levels of a binary heap:
+/// at ~1400 entries (1e6 disks) and two pops per disk, sifting down a binary
+/// heap was ~15 % of stage 1. A pop moves the hole down to a leaf along the
+/// least children, then sifts the last entry up from there (few steps: it
+/// came from the bottom).
+struct PocketQueue {
+    heap: Vec<Entry>,
+}
+
+impl PocketQueue {
+    fn new() -> Self {
+        PocketQueue { heap: Vec::new() }
+    }
+
+    fn push(&mut self, e: Entry) {
+        self.heap.push(e);
+        self.sift_up(self.heap.len() - 1, e);
+    }
+
+    /// Puts `e` at the hole `i` or above it.
+    #[inline]
+    fn sift_up(&mut self, mut i: usize, e: Entry) {
+        let h = &mut self.heap;
+        while i > 0 {
+            let p = (i - 1) / 4;
+            if h[p] <= e {
+                break;
+            }
+            h[i] = h[p];
+            i = p;
+        }
+        h[i] = e;
+    }
+
+    fn pop(&mut self) -> Option<Entry> {
+        let last = self.heap.pop()?;
+        let h = &mut self.heap[..];
+        let Some(&top) = h.first() else {
+            return Some(last);
+        };
+        let mut i = 0;
+        // Full families of four: the least child without branching on the
+        // comparisons (they go either way), moved up into the hole.
+        while let Some(&[a, b, c, d]) = h.get(4 * i + 1..4 * i + 5) {
+            let (ab, iab) = if b < a { (b, 2) } else { (a, 1) };
+            let (cd, icd) = if d < c { (d, 4) } else { (c, 3) };
+            let (m, im) = if cd < ab { (cd, icd) } else { (ab, iab) };
+            h[i] = m;
+            i = 4 * i + im;
+        }
+        // A last, partial family.
+        if let Some(kids) = h.get(4 * i + 1..)
+            && let Some((k, &m)) = kids.iter().enumerate().min_by_key(|&(_, &e)| e)
+        {
+            h[i] = m;
+            i = 4 * i + 1 + k;
+        }
+        self.sift_up(i, last);
+        Some(top)
+    }
 }
 
 /// The entity id `e` as a support.
@@ -620,7 +662,34 @@ pub fn pack(
         Radii::List(r) => r.len(),
         Radii::Lazy(_) => 1024,
     };
-    let mut f = Front::new(width, rmax, settings.repose_deg, capacity);
+    // Grid cells sized for ~3 disks each (its 4 slots) at a packing
+    // fraction near 0.8, whatever the size mix: at the usual `2 rmax` a
+    // bimodal bed has 2 disks per cell and the grid's memory per disk is
+    // half again as much (measured 109 B/disk in all for bernoulli at 1e6),
+    // while many fines per cell spill. Any side works for the overlap test, which
+    // looks `r + rmax` around a candidate. (`min`/`max`, not `clamp`: no
+    // panic on a degenerate `rmax`.)
+    let area = match &radii {
+        Radii::List(r) => Some(r.iter().map(|r| std::f64::consts::PI * r * r).sum::<f64>()),
+        Radii::Lazy(_) => None,
+    };
+    let cell = match area {
+        Some(a) if a > 0.0 && capacity > 0 => (3.2 * a / (0.8 * capacity as f64))
+            .sqrt()
+            .min(4.0 * rmax)
+            .max(rmax),
+        _ => 2.0 * rmax,
+    };
+    let mut f = Front::new(width, rmax, cell, settings.repose_deg, capacity);
+    // Reserve the grid's rows up front, generously (at packing fraction 0.5,
+    // or up to the height limit): growing it by reallocation copied ~5 times
+    // its final size (measured ~20 % of stage 1 at 1e6 disks); rows reserved
+    // but never reached are never touched, so they cost no resident memory.
+    let bed_height = match area {
+        Some(a) => a / (0.5 * width) + 2.0 * rmax,
+        None => settings.height.unwrap_or(0.0) + 2.0 * rmax,
+    };
+    f.grid.reserve_height(bed_height);
     let mut next_radius: Box<dyn FnMut(usize) -> Result<Option<f64>> + '_> = match radii {
         Radii::List(list) => Box::new(move |k| Ok(list.get(k).copied())),
         Radii::Lazy(draw) => Box::new(move |_| draw()),
@@ -629,8 +698,8 @@ pub fn pack(
     let mut fallbacks = 0;
     match settings.order {
         Order::Lowest => {
-            let mut heap: BinaryHeap<Entry> = BinaryHeap::new();
-            let push = |heap: &mut BinaryHeap<Entry>, f: &Front, a: u32, b: u32| {
+            let mut heap = PocketQueue::new();
+            let push = |heap: &mut PocketQueue, f: &Front, a: u32, b: u32| {
                 heap.push(entry(order_key(f.key(a, b, r_ref)), a, b));
             };
             push(&mut heap, &f, LEFT, BOTTOM);
@@ -974,5 +1043,39 @@ impl Packing {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng, rngs::StdRng};
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+
+    /// The four-ary queue pops exactly the sequence a binary heap pops,
+    /// repeated entries and every heap size included.
+    #[test]
+    fn pocket_queue_pops_like_a_binary_heap() {
+        let mut rng = StdRng::seed_from_u64(3);
+        let mut q = PocketQueue::new();
+        let mut heap = BinaryHeap::new();
+        for step in 0..200_000 {
+            if rng.random_bool(0.5) || heap.is_empty() {
+                let y = match rng.random_range(0..50) {
+                    0 => f64::INFINITY,
+                    _ => rng.random_range(-2.0..7.0),
+                };
+                let e = entry(order_key(y), rng.random_range(0..8), rng.random_range(0..8));
+                q.push(e);
+                heap.push(Reverse(e));
+            } else {
+                assert_eq!(q.pop(), heap.pop().map(|Reverse(e)| e), "step {step}");
+            }
+        }
+        while let Some(Reverse(e)) = heap.pop() {
+            assert_eq!(q.pop(), Some(e));
+        }
+        assert_eq!(q.pop(), None);
     }
 }
