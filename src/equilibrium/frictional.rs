@@ -27,10 +27,14 @@
 //!
 //! The first solve of a route:
 //! * [`SolverKind::Qp`]: Clarabel solves the QP (the reference).
-//! * [`SolverKind::Admm`]: on the tree route the interior-point method of
-//!   [`ipm`] on the stiffness pattern; otherwise (and where it does not
-//!   settle) ADMM on `f = z`, `z` in the cones, with the all-sticking
-//!   stiffness factored once by faer, finds the active set.
+//! * [`SolverKind::Admm`]: the interior-point method of [`ipm`] on the
+//!   stiffness pattern; where it does not settle (an infeasible or
+//!   degenerate program), Clarabel on beds of up to 5000 disks (its
+//!   certificate in seconds), ADMM on `f = z`, `z` in the cones, with the
+//!   all-sticking stiffness factored once by faer above that or where
+//!   Clarabel's classes defeat the polish. Later re-linearisation steps
+//!   start from the previous classes and go down the same list when those
+//!   do not settle.
 //!
 //! Both then *polish*: with the classes (stick / slide with sign / open) fixed
 //! the problem is equality constrained and reduces to one sparse SPD solve
@@ -64,7 +68,7 @@
 //! [`crate::balance::residuals`]) is within the tolerance *and* every loaded
 //! contact has `f_n = k_n overlap` well inside what `verify` accepts.
 //!
-//! The creep is what costs: a 1000-disk bed takes ~65 outer steps (measured).
+//! The creep is what costs: a 3000-disk bed takes 64 outer steps (measured).
 
 //! # Displacements
 //! The forces are unique; the displacements are not once contacts open or
