@@ -227,117 +227,9 @@ impl DiskGrid {
     }
 }
 
-/// Slots per cell of a [`SlotGrid`] or [`DiskSlotGrid`]: at cell side `2 rmax` a normal-size bed
+/// Slots per cell of a [`DiskSlotGrid`]: at cell side `2 rmax` a normal-size bed
 /// has 3.2 disks per cell and 3 % of its disks beyond the fourth (measured).
 pub const SLOTS: usize = 4;
-
-/// A grid of ids, compact and cheap to scan: each cell holds
-/// [`SLOTS`] ids inline (row-major, so the cells of one row of a query are
-/// one contiguous run of ids) and the rest of its ids in a shared spill list.
-///
-/// Free slots hold id 0: the caller gives id 0 a position that never
-/// overlaps anything (stage 1: the left wall, stored at infinity), so a scan
-/// tests every slot without a branch on whether it is used. About 7 bytes
-/// per id in all for a normal-size bed at cell side `2 rmax` (0.32 cells per
-/// disk of 20 bytes, and the spill), and no allocation per cell. Stage 1
-/// used it until [`DiskSlotGrid`], which spends ~30 B/disk more to skip the
-/// loads through ids.
-#[derive(Debug, Clone)]
-pub struct SlotGrid {
-    inv_cell: f64,
-    cols: usize,
-    slots: Vec<[u32; SLOTS]>,
-    /// Per cell: first entry of its spill list in `spill`, `NONE` when none.
-    spill_head: Vec<u32>,
-    /// Spilled `(id, next entry)`.
-    spill: Vec<(u32, u32)>,
-}
-
-impl SlotGrid {
-    /// An empty grid for a container of `width` with cells of side `cell`.
-    pub fn new(width: f64, cell: f64) -> Self {
-        SlotGrid {
-            inv_cell: 1.0 / cell,
-            cols: ((width / cell).ceil() as usize).max(1),
-            slots: Vec::new(),
-            spill_head: Vec::new(),
-            spill: Vec::new(),
-        }
-    }
-
-    #[inline]
-    fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
-        (
-            ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1),
-            (y * self.inv_cell).max(0.0) as usize,
-        )
-    }
-
-    /// Adds `id` (not 0) at `(x, y)`.
-    pub fn insert(&mut self, id: u32, x: f64, y: f64) {
-        debug_assert_ne!(id, 0);
-        let (c, row) = self.cell_of(x, y);
-        let needed = (row + 1) * self.cols;
-        if self.slots.len() < needed {
-            // Grow by a quarter at least: amortised O(1) with little overshoot.
-            let target = needed.max(self.slots.len() + self.slots.len() / 4);
-            self.slots.reserve_exact(target - self.slots.len());
-            self.spill_head
-                .reserve_exact(target - self.spill_head.len());
-            self.slots.resize(needed, [0; SLOTS]);
-            self.spill_head.resize(needed, NONE);
-        }
-        let cell = row * self.cols + c;
-        if let Some(slot) = self.slots[cell].iter_mut().find(|s| **s == 0) {
-            *slot = id;
-        } else {
-            self.spill.push((id, self.spill_head[cell]));
-            self.spill_head[cell] = (self.spill.len() - 1) as u32;
-        }
-    }
-
-    /// Calls `f` with the ids of the cells that overlap the square of half
-    /// side `reach` around `(x, y)` (a superset of the ids whose positions
-    /// are within `reach`): per row of cells one slice of their slots (free
-    /// slots are 0), then each spilled id alone. Stops as soon as `f` returns
-    /// `true`, and returns whether it did.
-    #[inline]
-    pub fn any_within(
-        &self,
-        x: f64,
-        y: f64,
-        reach: f64,
-        mut f: impl FnMut(&[u32]) -> bool,
-    ) -> bool {
-        let rows = self.slots.len() / self.cols;
-        if rows == 0 {
-            return false;
-        }
-        let (c0, r0) = self.cell_of(x - reach, y - reach);
-        let (c1, r1) = self.cell_of(x + reach, y + reach);
-        let r1 = r1.min(rows - 1);
-        if r0 > r1 {
-            return false;
-        }
-        for row in r0..=r1 {
-            let (lo, hi) = (row * self.cols + c0, row * self.cols + c1);
-            if f(self.slots[lo..=hi].as_flattened()) {
-                return true;
-            }
-            for &head in &self.spill_head[lo..=hi] {
-                let mut s = head;
-                while s != NONE {
-                    let (id, next) = self.spill[s as usize];
-                    if f(std::slice::from_ref(&id)) {
-                        return true;
-                    }
-                    s = next;
-                }
-            }
-        }
-        false
-    }
-}
 
 /// The disks of one [`DiskSlotGrid`] cell, coordinates in lanes (x of every
 /// slot, then y, then r) so that the overlap test of a cell is one
@@ -374,13 +266,13 @@ fn overlaps(cx: f64, cy: f64, cr: f64, x: f64, y: f64, r: f64, shrink: f64) -> b
     dx * dx + dy * dy < lim * lim
 }
 
-/// Stage 1's overlap grid: like [`SlotGrid`] ([`SLOTS`] per cell inline,
-/// row-major, the rest spilled), but each slot also holds its disk's centre
-/// and radius, so that "does this candidate overlap anything" reads a few
+/// Stage 1's overlap grid: [`SLOTS`] per cell inline (row-major, so the
+/// cells of one row of a query are one contiguous run), the rest spilled,
+/// and each slot holds its disk's centre and radius besides its id, so that "does this candidate overlap anything" reads a few
 /// contiguous cells and tests four slots at a time, instead of loading each
 /// id's disk from the disk arrays (measured: that test was ~20 % of stage
 /// 1). Costs ~37 B per disk at 0.32 cells per disk (normal sizes, cell side
-/// `2 rmax`), against ~7 for [`SlotGrid`].
+/// `2 rmax`), against ~7 for a grid of ids alone (the previous version).
 #[derive(Debug, Clone)]
 pub struct DiskSlotGrid {
     inv_cell: f64,
