@@ -99,20 +99,7 @@ impl Stiffness {
     /// the diagonal, so classes can change without a new analysis).
     pub fn new(op: &Operator) -> Result<Self, String> {
         let n = 3 * op.n_disks;
-        let mut pairs = Vec::new();
-        for k in 0..n {
-            pairs.push(Pair::new(k, k));
-        }
-        for c in 0..op.n_contacts() {
-            let (m, dof, _, _) = op.local(c);
-            for a in 0..m {
-                for b in 0..m {
-                    if dof[a] >= dof[b] {
-                        pairs.push(Pair::new(dof[a], dof[b]));
-                    }
-                }
-            }
-        }
+        let pairs = pattern_pairs(op, true);
         let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
             .map_err(|e| format!("stiffness pattern: {e:?}"))?;
         let symbolic = factorize_symbolic_cholesky(
@@ -195,11 +182,8 @@ impl Stiffness {
     /// pivot) and factors the assembled values.
     fn finish(&mut self, diag: &[f64], rel_shift: f64) -> Result<(), String> {
         let n = self.n;
-        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-        self.shift = rel_shift * dmax;
-        for (v, d) in self.vals[..n].iter_mut().zip(diag) {
-            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
-        }
+        let dmax;
+        (self.shift, dmax) = set_diagonal_shift(&mut self.vals[..n], diag, rel_shift);
         let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
             .map_err(|e| format!("stiffness values: {e:?}"))?;
         let regularization = if self.dynamic_regularization {
@@ -284,15 +268,7 @@ impl Unsymmetric {
     /// Analyses the full pattern of `op` plus the diagonal.
     pub fn new(op: &Operator) -> Result<Self, String> {
         let n = 3 * op.n_disks;
-        let mut pairs: Vec<Pair<usize, usize>> = (0..n).map(|k| Pair::new(k, k)).collect();
-        for c in 0..op.n_contacts() {
-            let (m, dof, _, _) = op.local(c);
-            for a in 0..m {
-                for b in 0..m {
-                    pairs.push(Pair::new(dof[a], dof[b]));
-                }
-            }
-        }
+        let pairs = pattern_pairs(op, false);
         let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
             .map_err(|e| format!("stiffness pattern: {e:?}"))?;
         let symbolic = faer::sparse::linalg::solvers::SymbolicLu::try_new(pattern.as_ref())
@@ -337,14 +313,7 @@ impl Unsymmetric {
                 }
             }
         }
-        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-        for (v, d) in self.vals[..n].iter_mut().zip(&diag) {
-            *v = if *d > 0.0 {
-                rel_shift * dmax
-            } else {
-                dmax.max(1.0)
-            };
-        }
+        set_diagonal_shift(&mut self.vals[..n], &diag, rel_shift);
         let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
             .map_err(|e| format!("stiffness values: {e:?}"))?;
         let lu = faer::sparse::linalg::solvers::Lu::try_new_with_symbolic(
@@ -365,4 +334,35 @@ impl Unsymmetric {
             lu.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(x, n, 1));
         }
     }
+}
+
+/// The entries of the reduced matrix of `op`: the diagonal, then every
+/// contact's dof pairs (the lower triangle only when `lower`), in the order
+/// the value assemblies push them.
+fn pattern_pairs(op: &Operator, lower: bool) -> Vec<Pair<usize, usize>> {
+    let n = 3 * op.n_disks;
+    let mut pairs: Vec<Pair<usize, usize>> = (0..n).map(|k| Pair::new(k, k)).collect();
+    for c in 0..op.n_contacts() {
+        let (m, dof, _, _) = op.local(c);
+        for a in 0..m {
+            for b in 0..m {
+                if !lower || dof[a] >= dof[b] {
+                    pairs.push(Pair::new(dof[a], dof[b]));
+                }
+            }
+        }
+    }
+    pairs
+}
+
+/// Puts the diagonal shift into the diagonal slots `vals` (`rel_shift` of
+/// the largest assembled diagonal `diag`; a dof with no stiffness at all
+/// gets a unit-scale pivot). Returns the shift and that largest diagonal.
+fn set_diagonal_shift(vals: &mut [f64], diag: &[f64], rel_shift: f64) -> (f64, f64) {
+    let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
+    let shift = rel_shift * dmax;
+    for (v, d) in vals.iter_mut().zip(diag) {
+        *v = if *d > 0.0 { shift } else { dmax.max(1.0) };
+    }
+    (shift, dmax)
 }

@@ -101,7 +101,12 @@ pub(crate) fn solve(
         Direction::new(nc, nd),
         Direction::new(nc, nd),
     );
-    let mut res = Direction::new(nc, nd);
+    let mut res = Rows {
+        d: vec![0.0; 2 * nc],
+        p: vec![0.0; nd],
+        s: vec![0.0; m],
+        c: vec![0.0; m],
+    };
     let (mut neg_r_d, mut neg_r_p, mut neg_r_s) = (vec![0.0; 2 * nc], vec![0.0; nd], vec![0.0; m]);
     let mut rc = vec![0.0; m];
     let mut best = (f64::INFINITY, Vec::new(), Vec::new());
@@ -261,19 +266,12 @@ pub(crate) fn solve(
     })
 }
 
-/// A Newton direction (or the residuals of one): forces, displacements,
-/// slacks and multipliers.
+/// A Newton direction: forces, displacements, slacks and multipliers.
 struct Direction {
     f: Vec<f64>,
     y: Vec<f64>,
     s: Vec<f64>,
     z: Vec<f64>,
-    /// The complementarity rows (residuals only).
-    c: Vec<f64>,
-    /// The balance rows (residuals only).
-    p: Vec<f64>,
-    /// The dual rows (residuals only).
-    d: Vec<f64>,
 }
 
 impl Direction {
@@ -283,9 +281,6 @@ impl Direction {
             y: vec![0.0; nd],
             s: vec![0.0; 2 * nc],
             z: vec![0.0; 2 * nc],
-            c: vec![0.0; 2 * nc],
-            p: vec![0.0; nd],
-            d: vec![0.0; 2 * nc],
         }
     }
 
@@ -299,6 +294,15 @@ impl Direction {
             a.iter_mut().zip(b).for_each(|(a, b)| *a += b);
         }
     }
+}
+
+/// Residuals of the four block rows of the Newton system at a direction
+/// (dual, balance, slack and complementarity rows).
+struct Rows {
+    d: Vec<f64>,
+    p: Vec<f64>,
+    s: Vec<f64>,
+    c: Vec<f64>,
 }
 
 /// Classes from the slacks and multipliers of the two half-planes.
