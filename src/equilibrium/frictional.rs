@@ -34,7 +34,12 @@
 //!   all-sticking stiffness factored once by faer above that or where
 //!   Clarabel's classes defeat the polish. Later re-linearisation steps
 //!   start from the previous classes and go down the same list when those
-//!   do not settle.
+//!   do not settle, the interior-point method warm-started from the
+//!   previous step's iterate. Far from the end (residual above 1e-4 of the
+//!   weight) a step whose polish does not settle takes the interior-point
+//!   iterate as it is: the next linearisation corrects it, and the last
+//!   steps are exact. (At 1e4 disks degenerate contacts defeat the polish
+//!   on most early steps; each of those used to go to ADMM, 35-70 s.)
 //!
 //! Both then *polish*: with the classes (stick / slide with sign / open) fixed
 //! the problem is equality constrained and reduces to one sparse SPD solve
@@ -68,7 +73,8 @@
 //! [`crate::balance::residuals`]) is within the tolerance *and* every loaded
 //! contact has `f_n = k_n overlap` well inside what `verify` accepts.
 //!
-//! The creep is what costs: a 3000-disk bed takes 64 outer steps (measured).
+//! The creep is what costs (measured): a 3000-disk bed takes 36 outer
+//! steps, a 1e4-disk bed 118.
 
 //! # Displacements
 //! The forces are unique; the displacements are not once contacts open or
@@ -116,12 +122,25 @@ use problem::{Polished, Problem};
 const NEAR_GAP: f64 = 1e-3;
 /// Residual below which a re-linearisation step first tries the
 /// non-associated solve (far from convergence the classes still change and
-/// it rarely holds).
-const NONASSOCIATED_BELOW: f64 = 1e-6;
-/// Largest [`force_overlap_mismatch`] accepted as converged (verify allows 1).
-const MISMATCH_TOL: f64 = 0.05;
+/// it rarely holds; from 1e-4 rather than 1e-6 a 3000-disk bed takes 36
+/// steps instead of 64, a 1e4-disk bed 107 instead of 167).
+const NONASSOCIATED_BELOW: f64 = 1e-4;
+/// Largest [`force_overlap_mismatch`] accepted as converged (verify allows
+/// 1). Not lower: its floor on a light contact is `1e-12 r` of overlap,
+/// 4e-17 m for `r = 40 um`, and half an ulp of a 4.5 cm coordinate (a
+/// 1e4-disk bed) is 3.5e-18 m, so round-off of the positions alone gives
+/// ~0.1 (measured 0.095 there, with the residual at 1e-10 for 30 steps).
+const MISMATCH_TOL: f64 = 0.25;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
+/// Largest interior-point merit whose iterate may stand in for an exact step.
+const INEXACT_MERIT: f64 = 1e-7;
+/// Residual (from the final positions) above which a re-linearisation step
+/// may be inexact: below it the steps are polished, so the last one is exact.
+const INEXACT_ABOVE: f64 = 1e-4;
+/// Rounds of the polish warm-started from the previous step's classes
+/// (measured at 1e4 disks: 2-6 when it settles; the rest ran to any cap).
+const WARM_ROUNDS: usize = 6;
 /// Cap on interior-point iterations before ADMM takes over.
 const IPM_MAX_ITER: usize = 80;
 /// Cap on force/position rounds of the support-tree route.
@@ -181,6 +200,8 @@ struct Solve<'a> {
     classes: Option<Vec<Class>>,
     admm: Option<AdmmState>,
     stiff: Option<Stiffness>,
+    /// The last converged interior-point iterate (warm start of the next step).
+    ipm_warm: Option<ipm::IpmWarm>,
     unsym: Option<Unsymmetric>,
     /// Residual after the last step.
     last_residual: f64,
@@ -224,6 +245,7 @@ impl<'a> Solve<'a> {
             classes: None,
             admm: None,
             stiff: None,
+            ipm_warm: None,
             unsym: None,
             last_residual: f64::INFINITY,
             weight,
@@ -547,7 +569,7 @@ impl<'a> Solve<'a> {
         let t1 = Instant::now();
         let pol = match self
             .stiffness(p)
-            .and_then(|s| problem::polish(p, s, classes, 10, 1e-3 * tol, true))
+            .and_then(|s| problem::polish(p, s, classes, WARM_ROUNDS, 1e-3 * tol, true))
         {
             Ok(pol) => pol,
             Err(e) => return Some(Err(e)),
@@ -636,11 +658,21 @@ impl<'a> Solve<'a> {
         }
         let t0 = Instant::now();
         let tol = self.tol;
+        let rounds = if self.last_residual > INEXACT_ABOVE {
+            5
+        } else {
+            10
+        };
+        // Warm start from the previous step's iterate: consecutive steps
+        // differ by the creep, and it saves ~35 % of the iterations
+        // (measured at 3000 disks: 11-14 instead of ~20 once the first
+        // few steps are past).
+        let warm = self.ipm_warm.take();
         let stiff = match self.stiffness(p) {
             Ok(s) => s,
             Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
         };
-        let sol = match ipm::solve(p, stiff, IPM_EPS, IPM_MAX_ITER) {
+        let sol = match ipm::solve(p, stiff, IPM_EPS, IPM_MAX_ITER, warm.as_ref()) {
             Ok(s) => s,
             Err(e) => {
                 // Near the solution the reduced matrix can lose definiteness
@@ -650,6 +682,10 @@ impl<'a> Solve<'a> {
             }
         };
         let t_ipm = t0.elapsed().as_secs_f64();
+        if sol.converged {
+            self.ipm_warm = Some(sol.warm.clone());
+        }
+        let stiff = self.stiff.as_mut().expect("built above");
         if !sol.converged {
             self.iterations += sol.iterations;
             self.log.push(
@@ -657,7 +693,10 @@ impl<'a> Solve<'a> {
             );
             return None;
         }
-        let pol = match problem::polish(p, stiff, sol.classes, 10, 1e-3 * tol, true) {
+        // Where an inexact step will do, a polish that has not settled in a
+        // few rounds is not going to (measured at 1e4 disks: 2-4 rounds
+        // when it does, the cap of 10 when not, 0.7 s wasted).
+        let pol = match problem::polish(p, stiff, sol.classes.clone(), rounds, 1e-3 * tol, true) {
             Ok(pol) => pol,
             Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
         };
@@ -670,6 +709,23 @@ impl<'a> Solve<'a> {
             "s": t0.elapsed().as_secs_f64(),
             "linear_residual": pol.residual,
         }));
+        if !pol.converged && sol.merit <= INEXACT_MERIT && self.last_residual > INEXACT_ABOVE {
+            // Far from the final geometry a step need not be exact: the next
+            // re-linearisation corrects it, and the last steps are polished.
+            // Degenerate contacts that defeat the polish here (measured at
+            // 1e4 disks: every step from the third) would otherwise send the
+            // step to ADMM, 35-70 s each.
+            self.log
+                .push(json!({ "inexact_step": true, "ipm_merit": sol.merit }));
+            return Some(Step::Solved(Polished {
+                f: sol.f,
+                delta: sol.delta,
+                classes: sol.classes,
+                rounds: 0,
+                converged: true,
+                residual: sol.merit,
+            }));
+        }
         if !pol.converged {
             // Degenerate contacts (on a cone's edge) can defeat the polish
             // from these classes; ADMM started at these forces settles them.

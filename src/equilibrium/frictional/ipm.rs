@@ -19,6 +19,9 @@ use super::problem::Problem;
 const REL_SHIFT: f64 = 1e-12;
 /// Largest merit (relative residuals and gap) whose iterate is handed to the polish.
 const ACCEPT: f64 = 1e-4;
+/// Floor of a warm start's slacks and multipliers, as a fraction of the
+/// mean contact's friction limit.
+const WARM_PUSH: f64 = 0.1;
 /// Fraction of the distance to the boundary a step may go.
 const STEP_TO_BOUNDARY: f64 = 0.99;
 
@@ -35,6 +38,22 @@ pub(crate) struct IpmSolution {
     pub iterations: usize,
     /// Whether the residuals and the gap reached the tolerance.
     pub converged: bool,
+    /// Scaled displacement increment of the best iterate (`-y`: the
+    /// polish's sign), for a re-linearisation step that does not need the
+    /// polish's exactness.
+    pub delta: Vec<f64>,
+    /// Merit (largest relative residual or gap) of the best iterate.
+    pub merit: f64,
+    /// The best iterate's forces and cone multipliers, to warm-start the
+    /// next re-linearisation step.
+    pub warm: IpmWarm,
+}
+
+/// Forces and cone multipliers of a previous solve.
+#[derive(Clone, Default)]
+pub(crate) struct IpmWarm {
+    pub f: Vec<f64>,
+    pub z: Vec<f64>,
 }
 
 /// Solves `min 1/2 f^T C^-1 f + a . f` s.t. `B f = b`, `|f_t| <= mu f_n`
@@ -48,43 +67,56 @@ pub(crate) fn solve(
     stiff: &mut Stiffness,
     eps: f64,
     max_iter: usize,
+    warm: Option<&IpmWarm>,
 ) -> Result<IpmSolution, String> {
     let nc = p.n_contacts();
     let nd = 3 * p.op.n_disks;
     let (mu, kappa) = (p.mu, p.kappa);
     let m = 2 * nc;
-    // The all-sticking elastic forces: the least-energy balanced forces
-    // without cones, one solve.
     let mut f = vec![0.0; 2 * nc];
-    let start_y;
-    {
-        stiff.factor_blocks(&p.op, &vec![[1.0, 0.0, kappa]; nc], REL_SHIFT)?;
-        let mut lambda = p.b.clone();
-        stiff.solve_in_place(&mut lambda);
-        p.op.apply_t(&lambda, &mut f);
-        for c in 0..nc {
-            f[2 * c + 1] *= kappa;
-        }
-        start_y = lambda;
-    }
-    let fmean = f.chunks_exact(2).map(|c| c[0].abs()).sum::<f64>() / nc.max(1) as f64;
+    let warm = warm.filter(|w| w.f.len() == 2 * nc && w.z.len() == m);
     let mut y = vec![0.0; nd];
     let mut s = vec![0.0; m];
     let mut z = vec![0.0; m];
-    // Start at the elastic solution (balanced: no primal residual; its
-    // multipliers make the dual one vanish too), with the slacks of the
-    // cone rows it violates raised to, and their multipliers set at, a
-    // fraction of the contact's friction limit: about half as many
-    // iterations as a start pushed inside the cones (measured 13-16 vs
-    // 21-24 at 1e3 disks, 22 vs 44 at 1e4).
-    y.copy_from_slice(&start_y);
-    cone_rows(&f, mu, &mut s);
-    for c in 0..nc {
-        let tau = mu * f[2 * c].abs().max(fmean);
-        for k in [2 * c, 2 * c + 1] {
-            let v = s[k];
-            s[k] = v.max(tau);
-            z[k] = (-v).max(tau);
+    let fmean;
+    if let Some(w) = warm {
+        // The previous step's forces and multipliers, the increment zero:
+        // pushed off the boundary, since the old complementary pairs would
+        // pin the iterates to the old active set (measured at 3000 disks: a
+        // push of 1e-3 of the mean friction limit took 30-50 iterations on
+        // the early steps, 1e-1 took 14-24).
+        f.copy_from_slice(&w.f);
+        fmean = mean_normal(&f);
+        cone_rows(&f, mu, &mut s);
+        let tau = WARM_PUSH * mu * fmean;
+        for k in 0..m {
+            s[k] = s[k].max(tau);
+            z[k] = w.z[k].max(tau);
+        }
+    } else {
+        // The all-sticking elastic forces: the least-energy balanced forces
+        // without cones, one solve. Start there (balanced: no primal
+        // residual; its multipliers make the dual one vanish too), with the
+        // slacks of the cone rows it violates raised to, and their
+        // multipliers set at, a fraction of the contact's friction limit:
+        // about half as many iterations as a start pushed inside the cones
+        // (measured 13-16 vs 21-24 at 1e3 disks, 22 vs 44 at 1e4).
+        stiff.factor_blocks(&p.op, &vec![[1.0, 0.0, kappa]; nc], REL_SHIFT)?;
+        y.copy_from_slice(&p.b);
+        stiff.solve_in_place(&mut y);
+        p.op.apply_t(&y, &mut f);
+        for c in 0..nc {
+            f[2 * c + 1] *= kappa;
+        }
+        fmean = mean_normal(&f);
+        cone_rows(&f, mu, &mut s);
+        for c in 0..nc {
+            let tau = mu * f[2 * c].abs().max(fmean);
+            for k in [2 * c, 2 * c + 1] {
+                let v = s[k];
+                s[k] = v.max(tau);
+                z[k] = (-v).max(tau);
+            }
         }
     }
     let bnorm = p.b.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(1e-300);
@@ -109,7 +141,13 @@ pub(crate) fn solve(
     };
     let (mut neg_r_d, mut neg_r_p, mut neg_r_s) = (vec![0.0; 2 * nc], vec![0.0; nd], vec![0.0; m]);
     let mut rc = vec![0.0; m];
-    let mut best = (f64::INFINITY, Vec::new(), Vec::new());
+    let mut best = (
+        f64::INFINITY,
+        Vec::new(),
+        Vec::new(),
+        Vec::new(),
+        IpmWarm::default(),
+    );
     let mut iterations = 0;
     stiff.dynamic_regularization = true;
     let out = (|| -> Result<(), String> {
@@ -139,7 +177,16 @@ pub(crate) fn solve(
             // polish only needs its classes.
             let merit = pres.max(dres).max(gap / fscale);
             if merit < best.0 {
-                best = (merit, f.clone(), classes(&s, &z));
+                best = (
+                    merit,
+                    f.clone(),
+                    classes(&s, &z),
+                    y.clone(),
+                    IpmWarm {
+                        f: f.clone(),
+                        z: z.clone(),
+                    },
+                );
             }
             if merit <= eps || merit > 1e3 * best.0 || !merit.is_finite() {
                 break;
@@ -263,6 +310,9 @@ pub(crate) fn solve(
         f: best.1,
         iterations,
         converged,
+        delta: best.3.iter().map(|v| -v).collect(),
+        merit: best.0,
+        warm: best.4,
     })
 }
 
@@ -345,4 +395,10 @@ fn max_step(v: &[f64], dv: &[f64]) -> f64 {
         .filter(|(_, d)| **d < 0.0)
         .map(|(x, d)| -x / d)
         .fold(f64::INFINITY, f64::min)
+}
+
+/// Mean magnitude of the normal forces.
+fn mean_normal(f: &[f64]) -> f64 {
+    let nc = f.len() / 2;
+    f.chunks_exact(2).map(|c| c[0].abs()).sum::<f64>() / nc.max(1) as f64
 }
