@@ -4,6 +4,7 @@
 use granpack::balance;
 use granpack::bed::{Bed, Disk, Material, Model, Provenance, SCHEMA};
 use granpack::equilibrium::{Equilibrium, EquilibriumSettings, SolverKind, Status, frictional};
+use granpack::pipeline::GenerateSettings;
 use granpack::{Container, Support, Wall};
 
 const R: f64 = 1e-3;
@@ -273,7 +274,7 @@ fn pyramid_below_tan_15_degrees_is_infeasible_with_a_certificate_naming_all_thre
 }
 
 fn stage1_bed(n: usize, seed: u64) -> Bed {
-    let s = granpack::pipeline::GenerateSettings {
+    let s = GenerateSettings {
         seed,
         packing: granpack::front::PackingSettings {
             n: Some(n),
@@ -323,6 +324,43 @@ fn admm_and_clarabel_agree_on_a_100_disk_stage1_bed() {
 #[test]
 fn admm_and_clarabel_agree_on_a_1000_disk_stage1_bed() {
     routes_agree(1000, 1);
+}
+
+/// Beds on which the support tree declines (a disk wedged between supports
+/// ~170 deg apart) go through the re-linearisation: warm-started
+/// interior-point steps (inexact far from the end), the creep, then the
+/// non-associated solve. They must converge and pass `verify` without
+/// falling back to ADMM (the slow path: 35-70 s a step at 1e4 disks, where
+/// the solve did not finish before).
+fn converges_by_re_linearisation_without_admm(n: usize) {
+    let b = stage1_bed(n, GenerateSettings::default().seed);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_sound(&b, &eq);
+    let d = &eq.diagnostics;
+    assert!(
+        d["outer_iterations"].is_u64(),
+        "not the re-linearisation: {d:#}"
+    );
+    let steps = d["steps"].as_array().expect("a step log");
+    assert!(
+        steps.iter().all(|e| e.get("admm_iterations").is_none()),
+        "{d:#}"
+    );
+    let mut relaxed = eq.applied_to(&b, Model::Frictional);
+    relaxed.metrics = granpack::metrics::measure(&relaxed);
+    let report = granpack::verify::verify(&relaxed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+}
+
+#[test]
+fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
+    converges_by_re_linearisation_without_admm(3000);
+}
+
+/// About a minute in release on this 2-core machine.
+#[test]
+fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
+    converges_by_re_linearisation_without_admm(10_000);
 }
 
 #[test]

@@ -125,6 +125,9 @@ const NEAR_GAP: f64 = 1e-3;
 /// it rarely holds; from 1e-4 rather than 1e-6 a 3000-disk bed takes 36
 /// steps instead of 64, a 1e4-disk bed 107 instead of 167).
 const NONASSOCIATED_BELOW: f64 = 1e-4;
+/// After a failed non-associated try, the factor by which the residual must
+/// fall before the next.
+const NONASSOCIATED_RETRY: f64 = 0.3;
 /// Largest [`force_overlap_mismatch`] accepted as converged (verify allows
 /// 1). Not lower: its floor on a light contact is `1e-12 r` of overlap,
 /// 4e-17 m for `r = 40 um`, and half an ulp of a 4.5 cm coordinate (a
@@ -205,6 +208,11 @@ struct Solve<'a> {
     unsym: Option<Unsymmetric>,
     /// Residual after the last step.
     last_residual: f64,
+    /// Residual at or below which the next step tries the non-associated
+    /// solve: [`NONASSOCIATED_BELOW`], lowered after a failed try.
+    nonassociated_below: f64,
+    /// Whether the last warm polish failed to settle.
+    warm_failed: bool,
     /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
     weight: f64,
     length: f64,
@@ -248,6 +256,8 @@ impl<'a> Solve<'a> {
             ipm_warm: None,
             unsym: None,
             last_residual: f64::INFINITY,
+            nonassociated_below: NONASSOCIATED_BELOW,
+            warm_failed: false,
             weight,
             length: weight / bed.material.k_n,
             iterations: 0,
@@ -543,7 +553,7 @@ impl<'a> Solve<'a> {
         let classes = self.classes.clone()?;
         let t0 = Instant::now();
         let tol = self.tol;
-        if !self.pure_forces && self.last_residual <= NONASSOCIATED_BELOW {
+        if !self.pure_forces && self.last_residual <= self.nonassociated_below {
             if self.unsym.is_none() {
                 match Unsymmetric::new(&p.op) {
                     Ok(u) => self.unsym = Some(u),
@@ -565,11 +575,18 @@ impl<'a> Solve<'a> {
             if pol.converged {
                 return Some(Ok(pol));
             }
+            // Not again until the residual has fallen a few times (measured
+            // at 1e4 disks: it failed on every other step between 1e-4 and
+            // 1e-6, 1.1 s each).
+            self.nonassociated_below = NONASSOCIATED_RETRY * self.last_residual;
         }
         let t1 = Instant::now();
+        // After a failure, only the quick settles are worth waiting for
+        // (measured at 1e4 disks: 2-3 rounds for 83 of the 95 that settled).
+        let rounds = if self.warm_failed { 3 } else { WARM_ROUNDS };
         let pol = match self
             .stiffness(p)
-            .and_then(|s| problem::polish(p, s, classes, WARM_ROUNDS, 1e-3 * tol, true))
+            .and_then(|s| problem::polish(p, s, classes, rounds, 1e-3 * tol, true))
         {
             Ok(pol) => pol,
             Err(e) => return Some(Err(e)),
@@ -581,6 +598,7 @@ impl<'a> Solve<'a> {
             "s": t1.elapsed().as_secs_f64(),
             "linear_residual": pol.residual,
         }));
+        self.warm_failed = !pol.converged;
         pol.converged.then_some(Ok(pol))
     }
 
