@@ -363,6 +363,39 @@ fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
     converges_by_re_linearisation_without_admm(10_000);
 }
 
+/// `infeasible` claims that the packing cannot stand, so it is reported only
+/// when the linearisation about the stage-1 geometry has no admissible
+/// forces. On this bimodal bed the first step is admissible but moves disks
+/// by ~1e-2 r, and the linearisation about the moved bed is infeasible: a
+/// failure to find the equilibrium, with the certificate kept aside.
+#[test]
+fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the_packing() {
+    let s = GenerateSettings {
+        seed: 128_728_123_335_686_875,
+        sizes: granpack::sizes::SizeSettings {
+            dist: granpack::sizes::DistKind::Bernoulli,
+            ..Default::default()
+        },
+        packing: granpack::front::PackingSettings {
+            n: Some(1000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let b = granpack::pipeline::stage1(&s).expect("stage 1 packs");
+    let eq = solve(&b, SolverKind::Admm);
+    let d = &eq.diagnostics;
+    // Its first linearisation has admissible forces (the first step solved).
+    assert_ne!(eq.status, Status::Infeasible, "{d:#}");
+    if d.get("late_certificate").is_some() {
+        assert_eq!(eq.status, Status::NumericalFailure, "{d:#}");
+        assert!(
+            d["outer_iterations"].as_u64().is_some_and(|k| k > 1),
+            "{d:#}"
+        );
+    }
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

@@ -316,9 +316,26 @@ impl<'a> Solve<'a> {
             };
             let pol = match step {
                 Step::Solved(pol) => pol,
-                Step::Infeasible(cert) => {
+                Step::Infeasible(cert) if outer == 1 => {
                     status = Status::Infeasible;
                     extra = cert;
+                    break;
+                }
+                Step::Infeasible(cert) => {
+                    // Certified about the moved bed, not the packing: the
+                    // stage-1 geometry had admissible forces (step 1), and
+                    // a large first step (measured on bimodal beds: 1e-2 r,
+                    // residual 2.5 m g) can move it where none exist. That
+                    // is a failure to find the equilibrium, not a proof
+                    // that the packing cannot stand.
+                    status = Status::NumericalFailure;
+                    extra = json!({
+                        "failure": format!(
+                            "the linearisation at step {outer} (about the bed as moved by the \
+                             steps before) has no admissible forces; the stage-1 geometry had"
+                        ),
+                        "late_certificate": cert,
+                    });
                     break;
                 }
                 Step::Failed(s, why) => {
@@ -721,6 +738,7 @@ impl<'a> Solve<'a> {
         self.iterations += sol.iterations + pol.rounds;
         self.log.push(json!({
             "ipm_iterations": sol.iterations,
+            "ipm_merit": sol.merit,
             "ipm_s": t_ipm,
             "polish_rounds": pol.rounds,
             "converged": pol.converged,
