@@ -63,10 +63,10 @@
 //! `f_n = k_n overlap` from the final positions. Re-linearising about the
 //! true overlaps lets the bed creep until no contact slips any further: the
 //! fixed point is the non-associated (no dilatancy) equilibrium. Near it
-//! (residual <= 1e-6) a step first tries the non-associated system directly
+//! (residual <= 1e-4) a step first tries the non-associated system directly
 //! (sliding normal force from the overlap, `f_t = s mu f_n`; a non-symmetric
-//! block, sparse LU), which reaches the fixed point in one step when the
-//! classes hold. Later steps start from the previous classes (both routes, so
+//! block, solved by GMRES preconditioned with the stiffness factor), which
+//! reaches the fixed point in one step when the classes hold. Later steps start from the previous classes (both routes, so
 //! both follow the same path); Clarabel or ADMM run again only when those
 //! classes cannot be repaired. The solve stops when the residual from the
 //! final positions and listed forces (the contract of
@@ -112,7 +112,7 @@ use crate::container::Wall;
 use crate::error::{Error, Result};
 
 use admm::{AdmmState, AdmmStop};
-use factor::{Class, Stiffness, Unsymmetric};
+use factor::{Class, NonAssociated, Stiffness};
 use network::{Link, Other};
 use problem::{Polished, Problem};
 
@@ -205,7 +205,6 @@ struct Solve<'a> {
     stiff: Option<Stiffness>,
     /// The last converged interior-point iterate (warm start of the next step).
     ipm_warm: Option<ipm::IpmWarm>,
-    unsym: Option<Unsymmetric>,
     /// Residual after the last step.
     last_residual: f64,
     /// Residual at or below which the next step tries the non-associated
@@ -254,7 +253,6 @@ impl<'a> Solve<'a> {
             admm: None,
             stiff: None,
             ipm_warm: None,
-            unsym: None,
             last_residual: f64::INFINITY,
             nonassociated_below: NONASSOCIATED_BELOW,
             warm_failed: false,
@@ -547,7 +545,6 @@ impl<'a> Solve<'a> {
             }
             self.admm = None;
             self.stiff = None;
-            self.unsym = None;
         }
         added
     }
@@ -571,20 +568,20 @@ impl<'a> Solve<'a> {
         let t0 = Instant::now();
         let tol = self.tol;
         if !self.pure_forces && self.last_residual <= self.nonassociated_below {
-            if self.unsym.is_none() {
-                match Unsymmetric::new(&p.op) {
-                    Ok(u) => self.unsym = Some(u),
-                    Err(e) => return Some(Err(e)),
-                }
-            }
-            let unsym = self.unsym.as_mut().expect("just built");
-            let pol = match problem::polish(p, unsym, classes.clone(), 3, 1e-3 * tol, false) {
+            let stiff = match self.stiffness(p) {
+                Ok(s) => s,
+                Err(e) => return Some(Err(e)),
+            };
+            let mut na = NonAssociated::new(stiff);
+            let pol = match problem::polish(p, &mut na, classes.clone(), 3, 1e-3 * tol, false) {
                 Ok(pol) => pol,
                 Err(e) => return Some(Err(e)),
             };
+            let gmres = na.iterations;
             self.iterations += pol.rounds;
             self.log.push(json!({
                 "nonassociated_rounds": pol.rounds,
+                "gmres_iterations": gmres,
                 "converged": pol.converged,
                 "s": t0.elapsed().as_secs_f64(),
                 "linear_residual": pol.residual,

@@ -57,22 +57,6 @@ impl Reduced for Stiffness {
     }
 }
 
-impl Reduced for Unsymmetric {
-    fn factor_classes(
-        &mut self,
-        op: &Operator,
-        classes: &[Class],
-        mu: f64,
-        kappa: f64,
-        rel_shift: f64,
-    ) -> Result<(), String> {
-        self.factor(op, classes, mu, kappa, rel_shift)
-    }
-    fn solve(&mut self, x: &mut [f64]) {
-        self.solve_in_place(x)
-    }
-}
-
 /// Assembly pattern, symbolic factorisation and reusable numeric storage.
 pub(crate) struct Stiffness {
     n: usize,
@@ -252,40 +236,76 @@ impl Stiffness {
 /// The non-associated reduced system of the re-linearisation steps: a
 /// sliding contact's normal force follows its overlap exactly (no dilatancy)
 /// and `f_t = s mu f_n`, so its block is `(b_n + s mu b_t) b_n^T`, which is
-/// not symmetric. Sparse LU on the full pattern, symbolic analysis once.
-pub(crate) struct Unsymmetric {
-    n: usize,
-    pattern: SymbolicSparseColMat<usize>,
-    argsort: Argsort<usize>,
-    symbolic: faer::sparse::linalg::solvers::SymbolicLu<usize>,
-    lu: Option<faer::sparse::linalg::solvers::Lu<usize, f64>>,
-    vals: Vec<f64>,
-    /// Numeric factorisations done.
-    pub factorisations: usize,
+/// not symmetric. Solved by restarted GMRES preconditioned with the
+/// Cholesky factor of the same system without the `s mu b_t b_n^T` coupling
+/// (sliding contacts as normal springs only), on the stiffness's own
+/// storage: a sparse LU of the full pattern took 110 MB more at 1e4 disks
+/// (the peak went from 58 to 254 MB), for a solve needed only near the end.
+pub(crate) struct NonAssociated<'a> {
+    stiff: &'a mut Stiffness,
+    op: Option<Operator>,
+    /// Per contact the map from `g = B^T x` to its force change `w`.
+    blocks: Vec<Block>,
+    /// Diagonal added to the operator: the shift, and a unit-scale pivot
+    /// where a dof has no stiffness (as the factor has).
+    diag: Vec<f64>,
+    g: Vec<f64>,
+    /// GMRES iterations done (for the log).
+    pub iterations: usize,
 }
 
-impl Unsymmetric {
-    /// Analyses the full pattern of `op` plus the diagonal.
-    pub fn new(op: &Operator) -> Result<Self, String> {
-        let n = 3 * op.n_disks;
-        let pairs = pattern_pairs(op, false);
-        let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
-            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
-        let symbolic = faer::sparse::linalg::solvers::SymbolicLu::try_new(pattern.as_ref())
-            .map_err(|e| format!("symbolic LU: {e:?}"))?;
-        Ok(Unsymmetric {
-            n,
-            pattern,
-            argsort,
-            symbolic,
-            lu: None,
-            vals: Vec::with_capacity(pairs.len()),
-            factorisations: 0,
-        })
+/// A contact's non-associated block: `w = (g_n, kappa g_t)` sticking,
+/// `(g_n, s mu g_n)` sliding.
+#[derive(Clone, Copy)]
+enum Block {
+    Stick(f64),
+    Slide(f64),
+    Open,
+}
+
+/// Krylov dimension before a restart (100 saved ~10 % of the iterations at
+/// 3000 disks for 2.5 times the basis), and restarts per solve.
+const GMRES_DIM: usize = 40;
+const GMRES_RESTARTS: usize = 5;
+/// Relative residual at which a GMRES solve stops (the polish refines).
+const GMRES_TOL: f64 = 1e-10;
+
+impl<'a> NonAssociated<'a> {
+    pub fn new(stiff: &'a mut Stiffness) -> Self {
+        NonAssociated {
+            stiff,
+            op: None,
+            blocks: Vec::new(),
+            diag: Vec::new(),
+            g: Vec::new(),
+            iterations: 0,
+        }
     }
 
-    /// Assembles `M(classes) + shift I` and factors it.
-    pub fn factor(
+    /// `out = (M + diag) x`.
+    fn apply(&mut self, x: &[f64], out: &mut [f64]) {
+        let op = self.op.as_ref().expect("factored before solving");
+        self.g.resize(2 * op.n_contacts(), 0.0);
+        op.apply_t(x, &mut self.g);
+        for (c, b) in self.blocks.iter().enumerate() {
+            let (gn, gt) = (self.g[2 * c], self.g[2 * c + 1]);
+            let (wn, wt) = match *b {
+                Block::Stick(kappa) => (gn, kappa * gt),
+                Block::Slide(smu) => (gn, smu * gn),
+                Block::Open => (0.0, 0.0),
+            };
+            self.g[2 * c] = wn;
+            self.g[2 * c + 1] = wt;
+        }
+        op.apply(&self.g, out);
+        for ((o, d), v) in out.iter_mut().zip(&self.diag).zip(x) {
+            *o += d * v;
+        }
+    }
+}
+
+impl Reduced for NonAssociated<'_> {
+    fn factor_classes(
         &mut self,
         op: &Operator,
         classes: &[Class],
@@ -293,45 +313,133 @@ impl Unsymmetric {
         kappa: f64,
         rel_shift: f64,
     ) -> Result<(), String> {
-        let n = self.n;
-        self.vals.clear();
-        self.vals.resize(n, 0.0);
-        let mut diag = vec![0.0f64; n];
-        for (c, class) in classes.iter().enumerate() {
+        self.blocks = classes
+            .iter()
+            .map(|class| match *class {
+                Class::Stick => Block::Stick(kappa),
+                Class::Slide(s) => Block::Slide(s * mu),
+                Class::Open => Block::Open,
+            })
+            .collect();
+        let precond: Vec<[f64; 3]> = classes
+            .iter()
+            .map(|class| match *class {
+                Class::Stick => [1.0, 0.0, kappa],
+                // Normal springs only: measured at 3000 disks, 4x fewer
+                // GMRES iterations than the associated (rank-one cone
+                // face) block.
+                Class::Slide(_) => [1.0, 0.0, 0.0],
+                Class::Open => [0.0; 3],
+            })
+            .collect();
+        self.stiff.factor_blocks(op, &precond, rel_shift)?;
+        // The preconditioner's diagonal treatment, applied to the operator.
+        let n = 3 * op.n_disks;
+        let mut diag = vec![0.0; n];
+        for (c, k) in precond.iter().enumerate() {
             let (m, dof, bn, bt) = op.local(c);
             for a in 0..m {
-                for b in 0..m {
-                    let v = match *class {
-                        Class::Stick => bn[a] * bn[b] + kappa * bt[a] * bt[b],
-                        Class::Slide(s) => (bn[a] + s * mu * bt[a]) * bn[b],
-                        Class::Open => 0.0,
-                    };
-                    self.vals.push(v);
-                    if a == b {
-                        diag[dof[a]] += v.abs();
-                    }
-                }
+                diag[dof[a]] += k[0] * bn[a] * bn[a] + k[2] * bt[a] * bt[a];
             }
         }
-        set_diagonal_shift(&mut self.vals[..n], &diag, rel_shift);
-        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
-            .map_err(|e| format!("stiffness values: {e:?}"))?;
-        let lu = faer::sparse::linalg::solvers::Lu::try_new_with_symbolic(
-            self.symbolic.clone(),
-            a.as_ref(),
-        )
-        .map_err(|e| format!("numeric LU: {e:?}"))?;
-        self.lu = Some(lu);
-        self.factorisations += 1;
+        let mut shifted = vec![0.0; n];
+        set_diagonal_shift(&mut shifted, &diag, rel_shift);
+        self.diag = shifted;
+        self.op = Some(op.clone());
         Ok(())
     }
 
-    /// Solves with the last factorisation.
-    pub fn solve_in_place(&mut self, x: &mut [f64]) {
-        use faer::linalg::solvers::SolveCore;
-        let n = self.n;
-        if let Some(lu) = &self.lu {
-            lu.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(x, n, 1));
+    fn solve(&mut self, x: &mut [f64]) {
+        let n = x.len();
+        let b = x.to_vec();
+        let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+        x.iter_mut().for_each(|v| *v = 0.0);
+        if bnorm == 0.0 {
+            return;
+        }
+        let mut r = b.clone();
+        let mut w = vec![0.0; n];
+        let mut z = vec![0.0; n];
+        for _ in 0..GMRES_RESTARTS {
+            let beta = r.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if beta <= GMRES_TOL * bnorm {
+                return;
+            }
+            // Arnoldi on M P^-1 (right preconditioning), Givens rotations
+            // on the Hessenberg columns as they come.
+            let mut basis: Vec<Vec<f64>> = vec![r.iter().map(|v| v / beta).collect()];
+            let mut h: Vec<Vec<f64>> = Vec::new();
+            let (mut cs, mut sn): (Vec<f64>, Vec<f64>) = (Vec::new(), Vec::new());
+            let mut g = vec![beta];
+            for j in 0..GMRES_DIM {
+                z.copy_from_slice(&basis[j]);
+                self.stiff.solve_in_place(&mut z);
+                self.apply(&z, &mut w);
+                self.iterations += 1;
+                let mut col = vec![0.0; j + 2];
+                for (i, v) in basis.iter().enumerate() {
+                    let hij = v.iter().zip(&w).map(|(a, b)| a * b).sum::<f64>();
+                    col[i] = hij;
+                    for (wk, vk) in w.iter_mut().zip(v) {
+                        *wk -= hij * vk;
+                    }
+                }
+                let wn = w.iter().map(|v| v * v).sum::<f64>().sqrt();
+                col[j + 1] = wn;
+                for i in 0..j {
+                    let (a, bb) = (col[i], col[i + 1]);
+                    col[i] = cs[i] * a + sn[i] * bb;
+                    col[i + 1] = -sn[i] * a + cs[i] * bb;
+                }
+                let rho = col[j].hypot(col[j + 1]);
+                let (c, s) = if rho == 0.0 {
+                    (1.0, 0.0)
+                } else {
+                    (col[j] / rho, col[j + 1] / rho)
+                };
+                col[j] = rho;
+                col[j + 1] = 0.0;
+                cs.push(c);
+                sn.push(s);
+                g.push(-s * g[j]);
+                g[j] *= c;
+                h.push(col);
+                let done = g[j + 1].abs() <= GMRES_TOL * bnorm || wn == 0.0;
+                if !done {
+                    basis.push(w.iter().map(|v| v / wn).collect());
+                }
+                if done || j + 1 == GMRES_DIM {
+                    // y = H^-1 g, x += P^-1 V y.
+                    let k = j + 1;
+                    let mut y = vec![0.0; k];
+                    for i in (0..k).rev() {
+                        let mut acc = g[i];
+                        for l in i + 1..k {
+                            acc -= h[l][i] * y[l];
+                        }
+                        y[i] = if h[i][i] != 0.0 { acc / h[i][i] } else { 0.0 };
+                    }
+                    z.iter_mut().for_each(|v| *v = 0.0);
+                    for (yi, v) in y.iter().zip(&basis) {
+                        for (zk, vk) in z.iter_mut().zip(v) {
+                            *zk += yi * vk;
+                        }
+                    }
+                    self.stiff.solve_in_place(&mut z);
+                    for (xk, zk) in x.iter_mut().zip(&z) {
+                        *xk += zk;
+                    }
+                    if done {
+                        return;
+                    }
+                    break;
+                }
+            }
+            // True residual for the restart.
+            self.apply(x, &mut w);
+            for ((rk, bk), wk) in r.iter_mut().zip(&b).zip(&w) {
+                *rk = bk - wk;
+            }
         }
     }
 }

@@ -218,3 +218,65 @@ fn support_tree_places_every_disk_at_its_target_overlaps() {
         );
     }
 }
+
+/// GMRES on the non-associated system agrees with the system assembled
+/// contact by contact (not through `Operator::apply`), on a stage-1 bed with
+/// a fifth of its contacts sliding either way.
+#[test]
+fn non_associated_gmres_solves_the_assembled_system() {
+    use super::factor::{Class, NonAssociated, Reduced, Stiffness};
+    use rand::{RngExt, SeedableRng};
+    let settings = crate::pipeline::GenerateSettings {
+        packing: crate::front::PackingSettings {
+            n: Some(300),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
+    let links = network::links(&bed, 0.0);
+    let geom = network::geometry(&bed, &links, &vec![[0.0; 2]; bed.disks.len()]);
+    let op = Operator::new(bed.disks.len(), &links, &geom);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    let (mu, kappa) = (0.5, 2.0 / 7.0);
+    let classes: Vec<Class> = (0..op.n_contacts())
+        .map(|_| match rng.random_range(0..10) {
+            0 => Class::Slide(1.0),
+            1 => Class::Slide(-1.0),
+            _ => Class::Stick,
+        })
+        .collect();
+    let n = 3 * bed.disks.len();
+    let mut stiff = Stiffness::new(&op).expect("pattern");
+    let mut na = NonAssociated::new(&mut stiff);
+    na.factor_classes(&op, &classes, mu, kappa, 1e-12)
+        .expect("factorable");
+    let assembled = |x: &[f64]| {
+        let mut mx = vec![0.0; n];
+        for (c, class) in classes.iter().enumerate() {
+            let (m, dof, bn, bt) = op.local(c);
+            let gn: f64 = (0..m).map(|a| bn[a] * x[dof[a]]).sum();
+            let gt: f64 = (0..m).map(|a| bt[a] * x[dof[a]]).sum();
+            let (wn, wt) = match *class {
+                Class::Stick => (gn, kappa * gt),
+                Class::Slide(s) => (gn, s * mu * gn),
+                Class::Open => (0.0, 0.0),
+            };
+            for a in 0..m {
+                mx[dof[a]] += bn[a] * wn + bt[a] * wt;
+            }
+        }
+        mx
+    };
+    // A right-hand side in the range (random classes can leave a disk free
+    // to roll, so the system may be singular; the polish's are consistent).
+    let x_true: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let b = assembled(&x_true);
+    let mut x = b.clone();
+    na.solve(&mut x);
+    let mx = assembled(&x);
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let diff: Vec<f64> = mx.iter().zip(&b).map(|(a, c)| a - c).collect();
+    let rel = norm(&diff) / norm(&b);
+    assert!(rel <= 1e-8, "relative residual {rel:e}");
+}
