@@ -66,15 +66,16 @@
 //! (residual <= 1e-4) a step first tries the non-associated system directly
 //! (sliding normal force from the overlap, `f_t = s mu f_n`; a non-symmetric
 //! block, solved by GMRES preconditioned with the stiffness factor), which
-//! reaches the fixed point in one step when the classes hold. Later steps start from the previous classes (both routes, so
-//! both follow the same path); Clarabel or ADMM run again only when those
+//! reaches the fixed point in one step when the classes hold. Later steps
+//! start from the previous classes (both routes, so both follow the same
+//! path); Clarabel or ADMM run again only when those
 //! classes cannot be repaired. The solve stops when the residual from the
 //! final positions and listed forces (the contract of
 //! [`crate::balance::residuals`]) is within the tolerance *and* every loaded
 //! contact has `f_n = k_n overlap` well inside what `verify` accepts.
 //!
-//! The creep is what costs (measured): a 3000-disk bed takes 36 outer
-//! steps, a 1e4-disk bed 118.
+//! The creep is what costs (measured): a 3000-disk bed takes 59 outer
+//! steps, a 1e4-disk bed 117.
 
 //! # Displacements
 //! The forces are unique; the displacements are not once contacts open or
@@ -122,8 +123,9 @@ use problem::{Polished, Problem};
 const NEAR_GAP: f64 = 1e-3;
 /// Residual below which a re-linearisation step first tries the
 /// non-associated solve (far from convergence the classes still change and
-/// it rarely holds; from 1e-4 rather than 1e-6 a 3000-disk bed takes 36
-/// steps instead of 64, a 1e4-disk bed 107 instead of 167).
+/// it rarely holds). Measured: from 1e-4 rather than 1e-6 a 3000-disk bed
+/// took 36 steps instead of 64, a 1e4-disk bed 107 instead of 167; with the
+/// back-off of [`NONASSOCIATED_RETRY`] they take more (59, 117) cheaper ones.
 const NONASSOCIATED_BELOW: f64 = 1e-4;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next.
