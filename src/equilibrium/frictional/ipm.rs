@@ -141,13 +141,13 @@ pub(crate) fn solve(
     };
     let (mut neg_r_d, mut neg_r_p, mut neg_r_s) = (vec![0.0; 2 * nc], vec![0.0; nd], vec![0.0; m]);
     let mut rc = vec![0.0; m];
-    let mut best = (
-        f64::INFINITY,
-        Vec::new(),
-        Vec::new(),
-        Vec::new(),
-        IpmWarm::default(),
-    );
+    let mut best = Best {
+        merit: f64::INFINITY,
+        f: Vec::new(),
+        classes: Vec::new(),
+        y: Vec::new(),
+        z: Vec::new(),
+    };
     let mut iterations = 0;
     stiff.dynamic_regularization = true;
     let out = (|| -> Result<(), String> {
@@ -173,22 +173,20 @@ pub(crate) fn solve(
             let pres = r_p.iter().fold(0.0f64, |a, v| a.max(v.abs())) / bnorm;
             let dres = r_d.iter().fold(0.0f64, |a, v| a.max(v.abs())) / (1.0 + anorm).max(fscale);
             // Near the end the reduced matrix spans ~12 decades and the dual
-            // residual stops improving (then grows): keep the best iterate; the
-            // polish only needs its classes.
+            // residual stops improving (then grows): keep the best iterate
+            // (its classes seed the polish; it is also the inexact step and
+            // the next step's warm start).
             let merit = pres.max(dres).max(gap / fscale);
-            if merit < best.0 {
-                best = (
+            if merit < best.merit {
+                best = Best {
                     merit,
-                    f.clone(),
-                    classes(&s, &z),
-                    y.clone(),
-                    IpmWarm {
-                        f: f.clone(),
-                        z: z.clone(),
-                    },
-                );
+                    f: f.clone(),
+                    classes: classes(&s, &z),
+                    y: y.clone(),
+                    z: z.clone(),
+                };
             }
-            if merit <= eps || merit > 1e3 * best.0 || !merit.is_finite() {
+            if merit <= eps || merit > 1e3 * best.merit || !merit.is_finite() {
                 break;
             }
             iterations += 1;
@@ -304,16 +302,28 @@ pub(crate) fn solve(
     })();
     stiff.dynamic_regularization = false;
     out?;
-    let converged = best.0 <= ACCEPT;
+    let converged = best.merit <= ACCEPT;
     Ok(IpmSolution {
-        classes: best.2,
-        f: best.1,
         iterations,
         converged,
-        delta: best.3.iter().map(|v| -v).collect(),
-        merit: best.0,
-        warm: best.4,
+        delta: best.y.iter().map(|v| -v).collect(),
+        merit: best.merit,
+        warm: IpmWarm {
+            f: best.f.clone(),
+            z: best.z,
+        },
+        f: best.f,
+        classes: best.classes,
     })
+}
+
+/// The iterate of least merit so far.
+struct Best {
+    merit: f64,
+    f: Vec<f64>,
+    classes: Vec<Class>,
+    y: Vec<f64>,
+    z: Vec<f64>,
 }
 
 /// A Newton direction: forces, displacements, slacks and multipliers.
