@@ -175,6 +175,18 @@ proptest! {
     }
 }
 
+/// A stage-1 bed of `n` disks on the default settings.
+fn stage1_bed(n: usize) -> Bed {
+    let settings = crate::pipeline::GenerateSettings {
+        packing: crate::front::PackingSettings {
+            n: Some(n),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    crate::pipeline::stage1(&settings).expect("stage 1 packs")
+}
+
 /// The support tree places every disk of a stage-1 bed so that each support
 /// contact overlaps by its target, whatever the targets (here random, up to
 /// 1e-4 of the smaller radius), to round-off.
@@ -182,14 +194,7 @@ proptest! {
 fn support_tree_places_every_disk_at_its_target_overlaps() {
     use super::tree::SupportTree;
     use rand::{RngExt, SeedableRng};
-    let settings = crate::pipeline::GenerateSettings {
-        packing: crate::front::PackingSettings {
-            n: Some(300),
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
+    let bed = stage1_bed(300);
     let links: Vec<Link> = network::links(&bed, 0.0)
         .into_iter()
         .filter(|l| !l.potential)
@@ -226,14 +231,7 @@ fn support_tree_places_every_disk_at_its_target_overlaps() {
 fn non_associated_gmres_solves_the_assembled_system() {
     use super::factor::{Class, NonAssociated, Reduced, Stiffness};
     use rand::{RngExt, SeedableRng};
-    let settings = crate::pipeline::GenerateSettings {
-        packing: crate::front::PackingSettings {
-            n: Some(300),
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
+    let bed = stage1_bed(300);
     let links = network::links(&bed, 0.0);
     let geom = network::geometry(&bed, &links, &vec![[0.0; 2]; bed.disks.len()]);
     let op = Operator::new(bed.disks.len(), &links, &geom);
