@@ -83,7 +83,7 @@ impl Stiffness {
     /// the diagonal, so classes can change without a new analysis).
     pub fn new(op: &Operator) -> Result<Self, String> {
         let n = 3 * op.n_disks;
-        let pairs = pattern_pairs(op, true);
+        let pairs = lower_pattern_pairs(op);
         let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
             .map_err(|e| format!("stiffness pattern: {e:?}"))?;
         let symbolic = factorize_symbolic_cholesky(
@@ -123,6 +123,12 @@ impl Stiffness {
             factorisations: 0,
             dynamic_regularization: false,
         })
+    }
+
+    /// The diagonal added in the last assembly, per dof: the shift, or a
+    /// unit-scale pivot where the dof has no stiffness.
+    pub fn diagonal_shift(&self) -> &[f64] {
+        &self.vals[..self.n]
     }
 
     /// Non-zeros of the factor.
@@ -239,8 +245,9 @@ impl Stiffness {
 /// not symmetric. Solved by restarted GMRES preconditioned with the
 /// Cholesky factor of the same system without the `s mu b_t b_n^T` coupling
 /// (sliding contacts as normal springs only), on the stiffness's own
-/// storage: a sparse LU of the full pattern took 110 MB more at 1e4 disks
-/// (the peak went from 58 to 254 MB), for a solve needed only near the end.
+/// storage: a sparse LU of the full pattern raised the peak memory of a
+/// 1e4-disk solve from 58 MB to 254-291 MB, for a solve needed only near
+/// the end.
 pub(crate) struct NonAssociated<'a> {
     stiff: &'a mut Stiffness,
     op: Option<Operator>,
@@ -333,18 +340,9 @@ impl Reduced for NonAssociated<'_> {
             })
             .collect();
         self.stiff.factor_blocks(op, &precond, rel_shift)?;
-        // The preconditioner's diagonal treatment, applied to the operator.
-        let n = 3 * op.n_disks;
-        let mut diag = vec![0.0; n];
-        for (c, k) in precond.iter().enumerate() {
-            let (m, dof, bn, bt) = op.local(c);
-            for a in 0..m {
-                diag[dof[a]] += k[0] * bn[a] * bn[a] + k[2] * bt[a] * bt[a];
-            }
-        }
-        let mut shifted = vec![0.0; n];
-        set_diagonal_shift(&mut shifted, &diag, rel_shift);
-        self.diag = shifted;
+        // The preconditioner's diagonal shift, applied to the operator too.
+        self.diag.clear();
+        self.diag.extend_from_slice(self.stiff.diagonal_shift());
         self.op = Some(op.clone());
         Ok(())
     }
@@ -444,17 +442,17 @@ impl Reduced for NonAssociated<'_> {
     }
 }
 
-/// The entries of the reduced matrix of `op`: the diagonal, then every
-/// contact's dof pairs (the lower triangle only when `lower`), in the order
-/// the value assemblies push them.
-fn pattern_pairs(op: &Operator, lower: bool) -> Vec<Pair<usize, usize>> {
+/// The entries of the lower triangle of the reduced matrix of `op`: the
+/// diagonal, then every contact's dof pairs, in the order the value
+/// assembly pushes them.
+fn lower_pattern_pairs(op: &Operator) -> Vec<Pair<usize, usize>> {
     let n = 3 * op.n_disks;
     let mut pairs: Vec<Pair<usize, usize>> = (0..n).map(|k| Pair::new(k, k)).collect();
     for c in 0..op.n_contacts() {
         let (m, dof, _, _) = op.local(c);
         for a in 0..m {
             for b in 0..m {
-                if !lower || dof[a] >= dof[b] {
+                if dof[a] >= dof[b] {
                     pairs.push(Pair::new(dof[a], dof[b]));
                 }
             }
