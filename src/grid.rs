@@ -227,8 +227,9 @@ impl DiskGrid {
     }
 }
 
-/// Slots per cell of a [`DiskSlotGrid`]: at cell side `2 rmax` a normal-size bed
-/// has 3.2 disks per cell and 3 % of its disks beyond the fourth (measured).
+/// Slots per cell of a [`DiskSlotGrid`]: at stage 1's cell side (four mean
+/// disk areas, `2 rmax` for normal sizes) a bed has ~3.2 disks per cell,
+/// and a normal-size one 3 % of its disks beyond the fourth (measured).
 pub const SLOTS: usize = 4;
 
 /// The disks of one [`DiskSlotGrid`] cell, coordinates in lanes (x of every
@@ -268,7 +269,8 @@ fn overlaps(cx: f64, cy: f64, cr: f64, x: f64, y: f64, r: f64, shrink: f64) -> b
 
 /// Stage 1's overlap grid: [`SLOTS`] per cell inline (row-major, so the
 /// cells of one row of a query are one contiguous run), the rest spilled,
-/// and each slot holds its disk's centre and radius besides its id, so that "does this candidate overlap anything" reads a few
+/// and each slot holds its disk's centre and radius besides its id, so that
+/// "does this candidate overlap anything" reads a few
 /// contiguous cells and tests four slots at a time, instead of loading each
 /// id's disk from the disk arrays (measured: that test was ~20 % of stage
 /// 1). Costs ~37 B per disk at 0.32 cells per disk (normal sizes, cell side

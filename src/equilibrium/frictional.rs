@@ -574,7 +574,7 @@ impl<'a> Solve<'a> {
                 Ok(s) => s,
                 Err(e) => return Some(Err(e)),
             };
-            let mut na = NonAssociated::new(stiff);
+            let mut na = NonAssociated::new(stiff, &p.op);
             let pol = match problem::polish(p, &mut na, classes.clone(), 3, 1e-3 * tol, false) {
                 Ok(pol) => pol,
                 Err(e) => return Some(Err(e)),

@@ -172,8 +172,11 @@ impl Stiffness {
     /// pivot) and factors the assembled values.
     fn finish(&mut self, diag: &[f64], rel_shift: f64) -> Result<(), String> {
         let n = self.n;
-        let dmax;
-        (self.shift, dmax) = set_diagonal_shift(&mut self.vals[..n], diag, rel_shift);
+        let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
+        self.shift = rel_shift * dmax;
+        for (v, d) in self.vals[..n].iter_mut().zip(diag) {
+            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
+        }
         let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
             .map_err(|e| format!("stiffness values: {e:?}"))?;
         let regularization = if self.dynamic_regularization {
@@ -250,24 +253,14 @@ impl Stiffness {
 /// the end.
 pub(crate) struct NonAssociated<'a> {
     stiff: &'a mut Stiffness,
-    op: Option<Operator>,
-    /// Per contact the map from `g = B^T x` to its force change `w`.
-    blocks: Vec<Block>,
-    /// Diagonal added to the operator: the shift, and a unit-scale pivot
-    /// where a dof has no stiffness (as the factor has).
-    diag: Vec<f64>,
+    op: &'a Operator,
+    classes: Vec<Class>,
+    mu: f64,
+    kappa: f64,
+    /// Per-contact work vector: `g = B^T x`, then the force change `w`.
     g: Vec<f64>,
     /// GMRES iterations done (for the log).
     pub iterations: usize,
-}
-
-/// A contact's non-associated block: `w = (g_n, kappa g_t)` sticking,
-/// `(g_n, s mu g_n)` sliding.
-#[derive(Clone, Copy)]
-enum Block {
-    Stick(f64),
-    Slide(f64),
-    Open,
 }
 
 /// Krylov dimension before a restart (100 saved ~10 % of the iterations at
@@ -278,34 +271,36 @@ const GMRES_RESTARTS: usize = 5;
 const GMRES_TOL: f64 = 1e-10;
 
 impl<'a> NonAssociated<'a> {
-    pub fn new(stiff: &'a mut Stiffness) -> Self {
+    /// The system of `op` (the one every later `factor_classes` is given),
+    /// preconditioned on `stiff`'s storage.
+    pub fn new(stiff: &'a mut Stiffness, op: &'a Operator) -> Self {
         NonAssociated {
             stiff,
-            op: None,
-            blocks: Vec::new(),
-            diag: Vec::new(),
-            g: Vec::new(),
+            op,
+            classes: Vec::new(),
+            mu: 0.0,
+            kappa: 0.0,
+            g: vec![0.0; 2 * op.n_contacts()],
             iterations: 0,
         }
     }
 
-    /// `out = (M + diag) x`.
+    /// `out = M x` plus the preconditioner's diagonal shift: per contact
+    /// `w = (g_n, kappa g_t)` sticking, `(g_n, s mu g_n)` sliding.
     fn apply(&mut self, x: &[f64], out: &mut [f64]) {
-        let op = self.op.as_ref().expect("factored before solving");
-        self.g.resize(2 * op.n_contacts(), 0.0);
-        op.apply_t(x, &mut self.g);
-        for (c, b) in self.blocks.iter().enumerate() {
+        self.op.apply_t(x, &mut self.g);
+        for (c, class) in self.classes.iter().enumerate() {
             let (gn, gt) = (self.g[2 * c], self.g[2 * c + 1]);
-            let (wn, wt) = match *b {
-                Block::Stick(kappa) => (gn, kappa * gt),
-                Block::Slide(smu) => (gn, smu * gn),
-                Block::Open => (0.0, 0.0),
+            let (wn, wt) = match *class {
+                Class::Stick => (gn, self.kappa * gt),
+                Class::Slide(s) => (gn, s * self.mu * gn),
+                Class::Open => (0.0, 0.0),
             };
             self.g[2 * c] = wn;
             self.g[2 * c + 1] = wt;
         }
-        op.apply(&self.g, out);
-        for ((o, d), v) in out.iter_mut().zip(&self.diag).zip(x) {
+        self.op.apply(&self.g, out);
+        for ((o, d), v) in out.iter_mut().zip(self.stiff.diagonal_shift()).zip(x) {
             *o += d * v;
         }
     }
@@ -320,14 +315,10 @@ impl Reduced for NonAssociated<'_> {
         kappa: f64,
         rel_shift: f64,
     ) -> Result<(), String> {
-        self.blocks = classes
-            .iter()
-            .map(|class| match *class {
-                Class::Stick => Block::Stick(kappa),
-                Class::Slide(s) => Block::Slide(s * mu),
-                Class::Open => Block::Open,
-            })
-            .collect();
+        debug_assert!(std::ptr::eq(op, self.op), "one operator per system");
+        self.classes.clear();
+        self.classes.extend_from_slice(classes);
+        (self.mu, self.kappa) = (mu, kappa);
         let precond: Vec<[f64; 3]> = classes
             .iter()
             .map(|class| match *class {
@@ -339,12 +330,7 @@ impl Reduced for NonAssociated<'_> {
                 Class::Open => [0.0; 3],
             })
             .collect();
-        self.stiff.factor_blocks(op, &precond, rel_shift)?;
-        // The preconditioner's diagonal shift, applied to the operator too.
-        self.diag.clear();
-        self.diag.extend_from_slice(self.stiff.diagonal_shift());
-        self.op = Some(op.clone());
-        Ok(())
+        self.stiff.factor_blocks(op, &precond, rel_shift)
     }
 
     fn solve(&mut self, x: &mut [f64]) {
@@ -459,16 +445,4 @@ fn lower_pattern_pairs(op: &Operator) -> Vec<Pair<usize, usize>> {
         }
     }
     pairs
-}
-
-/// Puts the diagonal shift into the diagonal slots `vals` (`rel_shift` of
-/// the largest assembled diagonal `diag`; a dof with no stiffness at all
-/// gets a unit-scale pivot). Returns the shift and that largest diagonal.
-fn set_diagonal_shift(vals: &mut [f64], diag: &[f64], rel_shift: f64) -> (f64, f64) {
-    let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-    let shift = rel_shift * dmax;
-    for (v, d) in vals.iter_mut().zip(diag) {
-        *v = if *d > 0.0 { shift } else { dmax.max(1.0) };
-    }
-    (shift, dmax)
 }

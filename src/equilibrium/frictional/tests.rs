@@ -246,7 +246,7 @@ fn non_associated_gmres_solves_the_assembled_system() {
         .collect();
     let n = 3 * bed.disks.len();
     let mut stiff = Stiffness::new(&op).expect("pattern");
-    let mut na = NonAssociated::new(&mut stiff);
+    let mut na = NonAssociated::new(&mut stiff, &op);
     na.factor_classes(&op, &classes, mu, kappa, 1e-12)
         .expect("factorable");
     let assembled = |x: &[f64]| {
