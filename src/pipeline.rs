@@ -399,6 +399,22 @@ pub fn generate(settings: &GenerateSettings, timing: bool) -> Result<(Bed, Optio
     if timing {
         bed.metrics.time_stage1_s = Some(t1);
         bed.metrics.time_stage2_s = t2;
+    } else if let Some(d) = bed.metrics.diagnostics.as_mut() {
+        strip_times(d);
     }
     Ok((bed, status))
+}
+
+/// Removes the solvers' wall-clock entries from their diagnostics (keys `s`
+/// and `*_s`, the convention they log times under), so that the same seed
+/// gives the same bytes.
+fn strip_times(v: &mut serde_json::Value) {
+    match v {
+        serde_json::Value::Object(map) => {
+            map.retain(|k, _| k != "s" && !k.ends_with("_s"));
+            map.values_mut().for_each(strip_times);
+        }
+        serde_json::Value::Array(items) => items.iter_mut().for_each(strip_times),
+        _ => {}
+    }
 }

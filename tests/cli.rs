@@ -170,6 +170,45 @@ fn a_failing_run_leaves_an_earlier_result_untouched() {
     assert_eq!(names.len(), 1, "{names:?}");
 }
 
+/// The solvers log wall-clock times in their diagnostics; `--no-timing`
+/// leaves them out too, so a relaxed bed is reproducible byte for byte.
+#[test]
+fn relaxed_beds_are_byte_identical_without_timing() {
+    let dir = tempdir("det-relaxed");
+    let run = || {
+        let o = granpack(
+            &dir,
+            &[
+                "generate",
+                "--n",
+                "300",
+                "--seed",
+                "5",
+                "--no-timing",
+                "-q",
+                "--out",
+                "b.json",
+            ],
+        );
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    run();
+    std::fs::rename(dir.join("b.json"), dir.join("a.json")).unwrap();
+    run();
+    let a = std::fs::read_to_string(dir.join("a.json")).unwrap();
+    assert!(
+        a.contains("\"diagnostics\""),
+        "a relaxed bed has diagnostics"
+    );
+    assert!(!a.contains("\"time_s\""), "no solver times");
+    assert_eq!(a, std::fs::read_to_string(dir.join("b.json")).unwrap());
+}
+
 #[test]
 fn same_seed_gives_byte_identical_files_and_from_reproduces_the_bed() {
     let dir = tempdir("det");
