@@ -74,8 +74,11 @@
 //! [`crate::balance::residuals`]) is within the tolerance *and* every loaded
 //! contact has `f_n = k_n overlap` well inside what `verify` accepts.
 //!
-//! The creep is what costs (measured): a 3000-disk bed takes 59 outer
-//! steps, a 1e4-disk bed 117.
+//! The creep is what costs: the residual falls 5-20 % a step. Below 1e-2
+//! the next linearisation point is Anderson's mix of the last six
+//! ([`anderson`]) rather than the last solved configuration (measured: a
+//! 3000-disk bed in 32 outer steps instead of 59, a 1e4-disk bed in 74
+//! instead of 117).
 
 //! # Displacements
 //! The forces are unique; the displacements are not once contacts open or
@@ -92,6 +95,7 @@
 //! constraints.
 
 mod admm;
+mod anderson;
 mod factor;
 mod ipm;
 mod network;
@@ -113,6 +117,7 @@ use crate::container::Wall;
 use crate::error::{Error, Result};
 
 use admm::{AdmmState, AdmmStop};
+use anderson::Anderson;
 use factor::{Class, NonAssociated, Stiffness};
 use network::{Link, Other};
 use problem::{Polished, Problem};
@@ -143,6 +148,17 @@ const INEXACT_MERIT: f64 = 1e-7;
 /// Residual (from the final positions) above which a re-linearisation step
 /// may be inexact: below it the steps are polished, so the last one is exact.
 const INEXACT_ABOVE: f64 = 1e-4;
+/// Anderson acceleration of the re-linearisation ([`anderson`]): the
+/// number of past steps mixed, the residual below which it starts (above
+/// it hundreds of classes change a step and the history misleads), and the
+/// least relative fall of the residual a step must make to keep the history.
+/// Measured on the default 3000-disk bed: 32 outer steps instead of 59 (3,
+/// 6 or 10 steps mixed alike; from the first step, 71); at 1e4 disks 74
+/// instead of 117. Without the guard the history outlived class changes and
+/// the residual stalled near 1e-6 (97 steps).
+const ANDERSON_DEPTH: usize = 6;
+const ANDERSON_BELOW: f64 = 1e-2;
+const ANDERSON_GUARD: f64 = 0.9;
 /// Rounds of the polish warm-started from the previous step's classes
 /// (measured at 1e4 disks: 2-6 when it settles; the rest ran to any cap).
 const WARM_ROUNDS: usize = 6;
@@ -307,8 +323,11 @@ impl<'a> Solve<'a> {
         let mut mismatch_history = Vec::new();
         let mut extra = json!({});
         let mut outer = 0;
+        let mut anderson = Anderson::new(ANDERSON_DEPTH);
+        let mut anderson_resets = 0;
         while outer < MAX_OUTER && n > 0 {
             outer += 1;
+            let x_k = self.state_vector();
             let p = self.linearise();
             let step = match self.solver {
                 SolverKind::Qp => self.step_qp(&p),
@@ -380,6 +399,18 @@ impl<'a> Solve<'a> {
             if self.iterations >= self.inner_cap {
                 break;
             }
+            if residual <= ANDERSON_BELOW {
+                // A step that did not cut the residual by a tenth: the
+                // classes moved under the history (or the non-associated
+                // solve jumped), so it no longer describes the map.
+                if history.len() >= 2 && residual > ANDERSON_GUARD * history[history.len() - 2] {
+                    anderson.reset();
+                    anderson_resets += 1;
+                }
+                let solved = self.state_vector();
+                let next = anderson.next(&x_k, &solved);
+                self.set_state_vector(&next);
+            }
         }
         if n == 0 {
             status = Status::Converged;
@@ -388,6 +419,7 @@ impl<'a> Solve<'a> {
         let mut diag = json!({
             "outer_iterations": outer,
             "inner_iterations": self.iterations,
+            "anderson_resets": anderson_resets,
             "residual_history": history,
             "force_overlap_mismatch_history": mismatch_history,
             "residual": if residual.is_finite() { json!(residual) } else { json!(null) },
@@ -502,6 +534,32 @@ impl<'a> Solve<'a> {
         });
         let energy = self.energy();
         Ok(self.assemble(status, energy, diag))
+    }
+
+    /// The linearisation point in units of `L`: displacements, `R theta`,
+    /// tangential stretches `f_t / k_t`.
+    fn state_vector(&self) -> Vec<f64> {
+        let l = self.length;
+        let kt = self.bed.material.k_t;
+        let mut x = Vec::with_capacity(3 * self.u.len() + self.force.len());
+        for ((u, t), d) in self.u.iter().zip(&self.theta).zip(&self.bed.disks) {
+            x.extend([u[0] / l, u[1] / l, t * d.r / l]);
+        }
+        x.extend(self.force.iter().map(|f| f[1] / kt / l));
+        x
+    }
+
+    fn set_state_vector(&mut self, x: &[f64]) {
+        let l = self.length;
+        let kt = self.bed.material.k_t;
+        let n = self.u.len();
+        for (k, d) in self.bed.disks.iter().enumerate() {
+            self.u[k] = [x[3 * k] * l, x[3 * k + 1] * l];
+            self.theta[k] = x[3 * k + 2] * l / d.r;
+        }
+        for (c, f) in self.force.iter_mut().enumerate() {
+            f[1] = x[3 * n + c] * kt * l;
+        }
     }
 
     /// Elastic energy stored in the contacts (J).
