@@ -396,6 +396,44 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
     }
 }
 
+/// On this bimodal bed (light disks 1e-3 of the heavy ones' weight) the
+/// interior-point solve stalls and Clarabel declares the stage-1 program
+/// infeasible, but its certificate fails the direct check and the Farkas
+/// LP does not confirm it (the disks it names sit on the floor and plainly
+/// stand). That is not reported as `infeasible`.
+#[test]
+fn an_infeasibility_certificate_that_does_not_check_out_is_not_a_verdict() {
+    let s = GenerateSettings {
+        seed: 16_490_336_266_968_443_936,
+        sizes: granpack::sizes::SizeSettings {
+            dist: granpack::sizes::DistKind::Bernoulli,
+            ..Default::default()
+        },
+        packing: granpack::front::PackingSettings {
+            n: Some(1000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let b = granpack::pipeline::stage1(&s).expect("stage 1 packs");
+    // A short ADMM cap: only the verdict is under test.
+    let settings = EquilibriumSettings {
+        max_iter: Some(200),
+        ..Default::default()
+    };
+    let eq = frictional::solve(&b, &settings, SolverKind::Admm).expect("valid input");
+    let d = &eq.diagnostics;
+    assert_ne!(eq.status, Status::Infeasible, "{d:#}");
+    let unverified = d["steps"]
+        .as_array()
+        .expect("step log")
+        .iter()
+        .find_map(|e| e.get("unverified_certificate"))
+        .expect("Clarabel's certificate was examined");
+    assert_eq!(unverified["certificate_valid"], false, "{d:#}");
+    assert_eq!(unverified["lp_confirmed"], false, "{d:#}");
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

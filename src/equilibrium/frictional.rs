@@ -729,7 +729,23 @@ impl<'a> Solve<'a> {
             }
             qp::QpOutcome::Infeasible { w, iterations } => {
                 self.iterations += iterations as usize;
-                Step::Infeasible(self.certificate(p, &w, "clarabel", true))
+                let cert = self.certificate(p, &w, "clarabel", true);
+                if cert["certificate_valid"] == json!(true) {
+                    Step::Infeasible(cert)
+                } else {
+                    // Neither Clarabel's certificate nor the Farkas LP holds
+                    // up: measured on bimodal (bernoulli) beds, whose light
+                    // disks weigh 1e-3 of the heavy ones, the certificate's
+                    // disks were ones on the floor that plainly stand. Not
+                    // a proof that the packing cannot stand.
+                    self.log.push(json!({ "unverified_certificate": cert }));
+                    Step::Failed(
+                        Status::NumericalFailure,
+                        "Clarabel reported the program infeasible, but neither its certificate \
+                         nor the Farkas LP checks out"
+                            .into(),
+                    )
+                }
             }
             qp::QpOutcome::Failed { status, iterations } => {
                 self.iterations += iterations as usize;
