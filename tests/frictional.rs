@@ -396,13 +396,15 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
     }
 }
 
-/// On this bimodal bed (light disks 1e-3 of the heavy ones' weight) the
-/// interior-point solve stalls and Clarabel declares the stage-1 program
-/// infeasible, but its certificate fails the direct check and the Farkas
-/// LP does not confirm it (the disks it names sit on the floor and plainly
-/// stand). That is not reported as `infeasible`.
+/// On this bimodal bed one light disk (40 um) sits on a light disk at 39
+/// degrees from the vertical and under the overhang of a heavy one (its
+/// other stage-1 support, whose contact pushes it down): it cannot stand at
+/// mu = tan 30 deg. The mechanism's work is ~1e-4 of the bed's weight
+/// (the disk weighs 2e-3 of the mean), too small for a test against the
+/// whole load, so the Farkas LP's direction is checked directly; the
+/// certificate names the falling disk apart from those that only roll.
 #[test]
-fn an_infeasibility_certificate_that_does_not_check_out_is_not_a_verdict() {
+fn a_light_disk_that_cannot_stand_is_certified_on_a_bimodal_bed() {
     let s = GenerateSettings {
         seed: 16_490_336_266_968_443_936,
         sizes: granpack::sizes::SizeSettings {
@@ -416,22 +418,20 @@ fn an_infeasibility_certificate_that_does_not_check_out_is_not_a_verdict() {
         ..Default::default()
     };
     let b = granpack::pipeline::stage1(&s).expect("stage 1 packs");
-    // A short ADMM cap: only the verdict is under test.
-    let settings = EquilibriumSettings {
-        max_iter: Some(200),
-        ..Default::default()
-    };
-    let eq = frictional::solve(&b, &settings, SolverKind::Admm).expect("valid input");
+    let eq = solve(&b, SolverKind::Admm);
     let d = &eq.diagnostics;
-    assert_ne!(eq.status, Status::Infeasible, "{d:#}");
-    let unverified = d["steps"]
-        .as_array()
-        .expect("step log")
-        .iter()
-        .find_map(|e| e.get("unverified_certificate"))
-        .expect("Clarabel's certificate was examined");
-    assert_eq!(unverified["certificate_valid"], false, "{d:#}");
-    assert_eq!(unverified["lp_confirmed"], false, "{d:#}");
+    assert_eq!(eq.status, Status::Infeasible, "{d:#}");
+    assert_eq!(d["certificate_valid"], true, "{d:#}");
+    assert_eq!(d["lp_confirmed"], true, "{d:#}");
+    assert_eq!(d["falling_disks"], serde_json::json!([517]), "{d:#}");
+    let light = b.disks[517].r;
+    assert!(light < 1.1 * b.disks.iter().map(|d| d.r).fold(f64::INFINITY, f64::min));
+    let on = b.disks[517].supports;
+    let above = on.iter().any(|s| match s {
+        granpack::bed::Support::Disk(j) => b.disks[*j].y > b.disks[517].y,
+        _ => false,
+    });
+    assert!(above, "one support is above the disk's centre: {on:?}");
 }
 
 #[test]

@@ -970,48 +970,26 @@ impl<'a> Solve<'a> {
         source: &str,
         always_lp: bool,
     ) -> serde_json::Value {
-        let nc = p.n_contacts();
-        let mut best: Option<(Vec<f64>, f64)> = None;
-        for sign in [1.0, -1.0] {
-            let ws: Vec<f64> = w.iter().map(|v| sign * v).collect();
-            let wmax = ws.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            if wmax == 0.0 || !wmax.is_finite() {
-                continue;
-            }
-            let ws: Vec<f64> = ws.iter().map(|v| v / wmax).collect();
-            let mut a = vec![0.0; 2 * nc];
-            p.op.apply_t(&ws, &mut a);
-            let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
-            // Dual-cone violation, relative to the largest contact motion.
-            let viol = (0..nc)
-                .map(|c| {
-                    (p.mu * a[2 * c + 1].abs() - a[2 * c])
-                        .max(-a[2 * c])
-                        .max(0.0)
-                })
-                .fold(0.0f64, f64::max)
-                / amax;
-            let work: f64 = p.b.iter().zip(&ws).map(|(b, w)| b * w).sum();
-            let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
-            if work < -1e-9 * bnorm && viol < 1e-6 {
-                best = Some((ws, work));
-                break;
-            }
-        }
         let mut out = json!({ "certificate_source": source });
-        let valid = best.is_some();
+        let mut mechanism = checked_certificate(p, w);
+        let valid = mechanism.is_some();
         out["certificate_valid"] = json!(valid);
-        let mut mechanism = best.as_ref().map(|(ws, _)| ws.clone());
         if always_lp || (valid && p.op.n_disks <= LP_CHECK_MAX_DISKS) {
             match qp::farkas_lp(p) {
                 Ok((obj, x, st)) => {
+                    // The LP's direction is checked directly too: its
+                    // objective against the bed's weight misses a mechanism of light
+                    // disks (bernoulli beds: 1e-3 of the mean weight) does
+                    // work ~1e-4 of the bed's total weight, measured -9.2e-5
+                    // with the direction exactly in the dual cones.
                     let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
-                    let confirmed = obj < -1e-7 * bnorm;
+                    let checked = checked_certificate(p, &x);
+                    let confirmed = checked.is_some() || obj < -1e-7 * bnorm;
                     out["lp_objective"] = json!(obj);
                     out["lp_status"] = json!(format!("{st:?}"));
                     out["lp_confirmed"] = json!(confirmed);
                     if mechanism.is_none() && confirmed {
-                        mechanism = Some(x);
+                        mechanism = Some(checked.unwrap_or(x));
                         out["certificate_valid"] = json!(true);
                     }
                 }
@@ -1026,6 +1004,14 @@ impl<'a> Solve<'a> {
                 .filter(|&k| (0..3).any(|q| ws[3 * k + q].abs() > 1e-3 * wmax))
                 .collect();
             out["infeasible_disks"] = json!(disks);
+            // The disks whose weight does the mechanism's work (the ones that
+            // fall); the list above also holds those that only roll or slide
+            // along with it at no cost.
+            let work: f64 = p.b.iter().zip(&ws).map(|(b, w)| b * w).sum();
+            let falling: Vec<usize> = (0..p.op.n_disks)
+                .filter(|&k| p.b[3 * k + 1] * ws[3 * k + 1] < 1e-3 * work)
+                .collect();
+            out["falling_disks"] = json!(falling);
         }
         out
     }
@@ -1121,6 +1107,39 @@ impl<'a> Solve<'a> {
 /// Largest `|f_n - k_n overlap|` over loaded contacts as a fraction of what
 /// `verify` accepts (`1e-6 f_n` plus the rounding of the overlap, `k_n 1e-12 r`).
 /// The convex program's dilatancy at sliding contacts breaks this contract
+
+/// A Farkas direction `w` (either sign) that checks out directly: `B^T w`
+/// in the dual cones (to 1e-6 of its largest contact motion) and
+/// `load . w < 0` (beyond 1e-9 of the total load), scaled to a largest
+/// entry of 1; `None` if neither sign does.
+fn checked_certificate(p: &Problem, w: &[f64]) -> Option<Vec<f64>> {
+    let nc = p.n_contacts();
+    let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
+    let wmax = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if wmax == 0.0 || !wmax.is_finite() {
+        return None;
+    }
+    let mut a = vec![0.0; 2 * nc];
+    for sign in [1.0, -1.0] {
+        let ws: Vec<f64> = w.iter().map(|v| sign * v / wmax).collect();
+        p.op.apply_t(&ws, &mut a);
+        let amax = a.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+        let viol = (0..nc)
+            .map(|c| {
+                (p.mu * a[2 * c + 1].abs() - a[2 * c])
+                    .max(-a[2 * c])
+                    .max(0.0)
+            })
+            .fold(0.0f64, f64::max)
+            / amax;
+        let work: f64 = p.b.iter().zip(&ws).map(|(b, w)| b * w).sum();
+        if work < -1e-9 * bnorm && viol < 1e-6 {
+            return Some(ws);
+        }
+    }
+    None
+}
+
 /// until the re-linearisation has converged.
 fn force_overlap_mismatch(bed: &Bed, eq: &Equilibrium) -> f64 {
     let k_n = bed.material.k_n;
