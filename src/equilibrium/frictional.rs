@@ -1104,10 +1104,6 @@ impl<'a> Solve<'a> {
     }
 }
 
-/// Largest `|f_n - k_n overlap|` over loaded contacts as a fraction of what
-/// `verify` accepts (`1e-6 f_n` plus the rounding of the overlap, `k_n 1e-12 r`).
-/// The convex program's dilatancy at sliding contacts breaks this contract
-
 /// A Farkas direction `w` (either sign) that checks out directly: `B^T w`
 /// in the dual cones (to 1e-6 of its largest contact motion) and
 /// `load . w < 0` (beyond 1e-9 of the total load), scaled to a largest
@@ -1140,6 +1136,9 @@ fn checked_certificate(p: &Problem, w: &[f64]) -> Option<Vec<f64>> {
     None
 }
 
+/// Largest `|f_n - k_n overlap|` over loaded contacts as a fraction of what
+/// `verify` accepts (`1e-6 f_n` plus the rounding of the overlap, `k_n 1e-12 r`).
+/// The convex program's dilatancy at sliding contacts breaks this contract
 /// until the re-linearisation has converged.
 fn force_overlap_mismatch(bed: &Bed, eq: &Equilibrium) -> f64 {
     let k_n = bed.material.k_n;

@@ -5,12 +5,12 @@
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
-use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
+use faer::sparse::linalg::{SupernodalThreshold, amd};
+use faer::sparse::{Pair, SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 
 use super::network::Operator;
@@ -58,17 +58,30 @@ impl Reduced for Stiffness {
 }
 
 /// Assembly pattern, symbolic factorisation and reusable numeric storage.
+///
+/// The fill-reducing order is applied once, to the pattern: the values are
+/// assembled straight into the permuted lower triangle through a scatter
+/// map, and the factorisation runs with the identity order, so no
+/// factorisation re-sorts or re-permutes the matrix (measured: faer's
+/// per-factorisation permutation and triplet sort were ~8 % of a solve).
 pub(crate) struct Stiffness {
     n: usize,
+    /// Permuted position of each dof.
+    position: Vec<usize>,
+    /// Lower triangle of the permuted matrix.
     pattern: SymbolicSparseColMat<usize>,
-    argsort: Argsort<usize>,
+    /// Where each assembled entry (in [`lower_pattern_pairs`] order) goes in
+    /// the pattern's values.
+    scatter: Vec<usize>,
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     factor_mem: MemBuffer,
     solve_mem: MemBuffer,
-    vals: Vec<f64>,
-    /// Diagonal shift of the last factorisation (removed by refinement).
-    pub shift: f64,
+    values: Vec<f64>,
+    /// Diagonal added in the last assembly, per dof (original order).
+    shift: Vec<f64>,
+    /// Right-hand side in permuted order.
+    work: Vec<f64>,
     par: Par,
     /// Numeric factorisations done.
     pub factorisations: usize,
@@ -84,19 +97,61 @@ impl Stiffness {
     pub fn new(op: &Operator) -> Result<Self, String> {
         let n = 3 * op.n_disks;
         let pairs = lower_pattern_pairs(op);
-        let (pattern, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
+        let symbolic_params = CholeskySymbolicParams {
+            // faer's flop heuristic picks the simplicial variant below
+            // ~1e4 disks, where it spends ~half of a 1e3-disk solve;
+            // the 3 x 3 disk blocks make supernodes from the start.
+            supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
+            ..Default::default()
+        };
+        // The fill-reducing order (approximate minimum degree) of the
+        // original pattern: `position[dof]` is the dof's place in it.
+        let position = {
+            let (pattern, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
+                .map_err(|e| format!("stiffness pattern: {e:?}"))?;
+            let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
+            let mut mem = MemBuffer::new(amd::order_scratch::<usize>(n, pattern.row_idx().len()));
+            amd::order(
+                &mut fwd,
+                &mut inv,
+                pattern.as_ref(),
+                amd::Control::default(),
+                MemStack::new(&mut mem),
+            )
+            .map_err(|e| format!("fill-reducing order: {e:?}"))?;
+            inv
+        };
+        let permuted: Vec<Pair<usize, usize>> = pairs
+            .iter()
+            .map(|p| {
+                let (a, b) = (position[p.row], position[p.col]);
+                Pair::new(a.max(b), a.min(b))
+            })
+            .collect();
+        let (pattern, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &permuted)
+            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
+        let (col_ptr, row_idx) = (pattern.col_ptr(), pattern.row_idx());
+        let scatter = permuted
+            .iter()
+            .map(|p| {
+                let rows = &row_idx[col_ptr[p.col]..col_ptr[p.col + 1]];
+                col_ptr[p.col]
+                    + rows
+                        .binary_search(&p.row)
+                        .expect("entry in its own pattern")
+            })
+            .collect();
+        // With the identity order faer's analysis reads the upper triangle
+        // whatever side it is told (the numeric factorisation takes the lower).
+        let upper: Vec<Pair<usize, usize>> =
+            permuted.iter().map(|p| Pair::new(p.col, p.row)).collect();
+        let (upper, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &upper)
             .map_err(|e| format!("stiffness pattern: {e:?}"))?;
         let symbolic = factorize_symbolic_cholesky(
-            pattern.as_ref(),
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            CholeskySymbolicParams {
-                // faer's flop heuristic picks the simplicial variant below
-                // ~1e4 disks, where it spends ~half of a 1e3-disk solve;
-                // the 3 x 3 disk blocks make supernodes from the start.
-                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
-                ..Default::default()
-            },
+            upper.as_ref(),
+            Side::Upper,
+            SymmetricOrdering::Identity,
+            symbolic_params,
         )
         .map_err(|e| format!("symbolic factorisation: {e:?}"))?;
         // Threads only pay off on large factors; on a shared 2-core machine
@@ -111,14 +166,16 @@ impl Stiffness {
         let solve_mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, par));
         Ok(Stiffness {
             n,
+            position,
             l_values: vec![0.0; symbolic.len_val()],
+            values: vec![0.0; row_idx.len()],
             pattern,
-            argsort,
+            scatter,
             symbolic,
             factor_mem,
             solve_mem,
-            vals: Vec::with_capacity(pairs.len()),
-            shift: 0.0,
+            shift: vec![0.0; n],
+            work: vec![0.0; n],
             par,
             factorisations: 0,
             dynamic_regularization: false,
@@ -128,7 +185,7 @@ impl Stiffness {
     /// The diagonal added in the last assembly, per dof: the shift, or a
     /// unit-scale pivot where the dof has no stiffness.
     pub fn diagonal_shift(&self) -> &[f64] {
-        &self.vals[..self.n]
+        &self.shift
     }
 
     /// Non-zeros of the factor.
@@ -146,18 +203,20 @@ impl Stiffness {
         rel_shift: f64,
     ) -> Result<(), String> {
         let n = self.n;
-        self.vals.clear();
-        self.vals.resize(n, 0.0);
+        self.values.iter_mut().for_each(|v| *v = 0.0);
         let mut diag = vec![0.0; n];
-        for (c, k) in blocks.iter().enumerate() {
+        // The diagonal's entries come first in the scatter order (the shift).
+        let mut k = n;
+        for (c, m_c) in blocks.iter().enumerate() {
             let (m, dof, bn, bt) = op.local(c);
             for a in 0..m {
                 for b in 0..m {
                     if dof[a] >= dof[b] {
-                        let v = k[0] * bn[a] * bn[b]
-                            + k[1] * (bn[a] * bt[b] + bt[a] * bn[b])
-                            + k[2] * bt[a] * bt[b];
-                        self.vals.push(v);
+                        let v = m_c[0] * bn[a] * bn[b]
+                            + m_c[1] * (bn[a] * bt[b] + bt[a] * bn[b])
+                            + m_c[2] * bt[a] * bt[b];
+                        self.values[self.scatter[k]] += v;
+                        k += 1;
                         if a == b {
                             diag[dof[a]] += v;
                         }
@@ -171,14 +230,13 @@ impl Stiffness {
     /// Sets the diagonal shift (a disk with no stiffness at all gets a unit
     /// pivot) and factors the assembled values.
     fn finish(&mut self, diag: &[f64], rel_shift: f64) -> Result<(), String> {
-        let n = self.n;
         let dmax = diag.iter().copied().fold(0.0, f64::max).max(1e-300);
-        self.shift = rel_shift * dmax;
-        for (v, d) in self.vals[..n].iter_mut().zip(diag) {
-            *v = if *d > 0.0 { self.shift } else { dmax.max(1.0) };
+        let shift = rel_shift * dmax;
+        for (k, d) in diag.iter().enumerate() {
+            self.shift[k] = if *d > 0.0 { shift } else { dmax.max(1.0) };
+            self.values[self.scatter[k]] += self.shift[k];
         }
-        let a = SparseColMat::new_from_argsort(self.pattern.clone(), &self.argsort, &self.vals)
-            .map_err(|e| format!("stiffness values: {e:?}"))?;
+        let a = SparseColMatRef::new(self.pattern.as_ref(), &self.values);
         let regularization = if self.dynamic_regularization {
             LltRegularization {
                 dynamic_regularization_delta: 1e-8 * dmax,
@@ -190,7 +248,7 @@ impl Stiffness {
         self.symbolic
             .factorize_numeric_llt(
                 &mut self.l_values,
-                a.as_ref(),
+                a,
                 Side::Lower,
                 regularization,
                 self.par,
@@ -231,14 +289,19 @@ impl Stiffness {
 
     /// Solves `(K + shift I) x = rhs` in place with the last factorisation.
     pub fn solve_in_place(&mut self, x: &mut [f64]) {
+        for (v, &p) in x.iter().zip(&self.position) {
+            self.work[p] = *v;
+        }
         let llt = LltRef::new(&self.symbolic, &self.l_values);
-        let n = self.n;
         llt.solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(x, n, 1),
+            MatMut::from_column_major_slice_mut(&mut self.work, self.n, 1),
             self.par,
             MemStack::new(&mut self.solve_mem),
         );
+        for (v, &p) in x.iter_mut().zip(&self.position) {
+            *v = self.work[p];
+        }
     }
 }
 
