@@ -22,6 +22,11 @@ const ACCEPT: f64 = 1e-4;
 /// Floor of a warm start's slacks and multipliers, as a fraction of the
 /// mean contact's friction limit.
 const WARM_PUSH: f64 = 0.1;
+/// Merit below which each direction gets a step of iterative refinement
+/// (above it the reduction's error is far below the step's own: measured
+/// on the default 1e3- and 3000-disk beds, the same iterations with 13 %
+/// fewer instructions at 1e3).
+const REFINE_BELOW: f64 = 1e-5;
 /// Fraction of the distance to the boundary a step may go.
 const STEP_TO_BOUNDARY: f64 = 0.99;
 
@@ -210,7 +215,8 @@ pub(crate) fn solve(
             // reduced to (B W^-1 B^T) dy = e_p - B W^-1 q with
             // q = e_d + A^T S^-1 (e_c + Z e_s). Near the end W spans ~12
             // decades and the reduction loses the dual residual; one step of
-            // iterative refinement on the full system restores it.
+            // iterative refinement on the full system restores it (below
+            // REFINE_BELOW; above, the reduction's error is far below the step).
             let mut reduced = |e: [&[f64]; 4], d: &mut Direction| {
                 let [e_d, e_p, e_s, e_c] = e;
                 for c in 0..nc {
@@ -237,8 +243,12 @@ pub(crate) fn solve(
                     d.z[k] = (e_c[k] - z[k] * d.s[k]) / s[k];
                 }
             };
+            let refine = merit < REFINE_BELOW;
             let mut direction = |e: [&[f64]; 4], d: &mut Direction, fix: &mut Direction| {
                 reduced(e, d);
+                if !refine {
+                    return;
+                }
                 let [e_d, e_p, e_s, e_c] = e;
                 // Residuals of the full system at d.
                 p.op.apply_t(&d.y, &mut fix.f);
