@@ -138,6 +138,31 @@ fn print_summary(bed: &granpack::Bed) {
             m.time_stage2_s
                 .map_or(String::new(), |t| format!(", {:.1} ms", t * 1e3))
         );
+        let d = m.diagnostics.as_ref();
+        let list = |key: &str| {
+            d.and_then(|d| d.get(key))
+                .and_then(|v| v.as_array())
+                .map(|a| a.iter().filter_map(|v| v.as_u64()).collect::<Vec<_>>())
+        };
+        if status == "infeasible" {
+            let moved = list("infeasible_disks").unwrap_or_default();
+            let falling = list("falling_disks").unwrap_or_default();
+            let shown: Vec<String> = falling.iter().take(10).map(|k| k.to_string()).collect();
+            println!(
+                "cannot stand at mu = {:.3}: {} disk(s) fall ({}{}), {} move with them (certificate in the diagnostics)",
+                bed.material.mu,
+                falling.len(),
+                shown.join(", "),
+                if falling.len() > shown.len() {
+                    ", ..."
+                } else {
+                    ""
+                },
+                moved.len().saturating_sub(falling.len()),
+            );
+        } else if let Some(why) = d.and_then(|d| d.get("failure")).and_then(|v| v.as_str()) {
+            println!("why: {why}");
+        }
     }
 }
 

@@ -170,6 +170,35 @@ fn a_failing_run_leaves_an_earlier_result_untouched() {
     assert_eq!(names.len(), 1, "{names:?}");
 }
 
+/// A bed that cannot stand says so on the terminal, naming the disks that
+/// fall (here one light disk of a bimodal bed, tucked under a heavy disk's
+/// overhang on a single support 39 deg off vertical), and exits 3 with the
+/// bed written.
+#[test]
+fn an_infeasible_bed_names_its_falling_disks() {
+    let dir = tempdir("infeasible-summary");
+    let o = granpack(
+        &dir,
+        &[
+            "generate",
+            "--dist",
+            "bernoulli",
+            "--seed",
+            "16490336266968443936",
+            "--no-timing",
+            "--out",
+            "b.json",
+        ],
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(
+        out.contains("cannot stand at mu = 0.577") && out.contains("1 disk(s) fall (517)"),
+        "{out}"
+    );
+    assert!(dir.join("b.json").exists());
+}
+
 /// The solvers log wall-clock times in their diagnostics; `--no-timing`
 /// leaves them out too, so a relaxed bed is reproducible byte for byte.
 #[test]

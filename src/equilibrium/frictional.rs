@@ -77,7 +77,7 @@
 //! The creep is what costs: the residual falls 5-20 % a step. Below 1e-2
 //! the next linearisation point is Anderson's mix of the last six
 //! ([`anderson`]) rather than the last solved configuration (measured: a
-//! 3000-disk bed in 32 outer steps instead of 59, a 1e4-disk bed in 74
+//! 3000-disk bed in 32 outer steps instead of 59, a 1e4-disk bed in 74-82
 //! instead of 117).
 
 //! # Displacements
@@ -153,7 +153,7 @@ const INEXACT_ABOVE: f64 = 1e-4;
 /// it hundreds of classes change a step and the history misleads), and the
 /// least relative fall of the residual a step must make to keep the history.
 /// Measured on the default 3000-disk bed: 32 outer steps instead of 59 (3,
-/// 6 or 10 steps mixed alike; from the first step, 71); at 1e4 disks 74
+/// 6 or 10 steps mixed alike; from the first step, 71); at 1e4 disks 74-82
 /// instead of 117. Without the guard the history outlived class changes and
 /// the residual stalled near 1e-6 (97 steps).
 const ANDERSON_DEPTH: usize = 6;
@@ -733,11 +733,9 @@ impl<'a> Solve<'a> {
                 if cert["certificate_valid"] == json!(true) {
                     Step::Infeasible(cert)
                 } else {
-                    // Neither Clarabel's certificate nor the Farkas LP holds
-                    // up: measured on bimodal (bernoulli) beds, whose light
-                    // disks weigh 1e-3 of the heavy ones, the certificate's
-                    // disks were ones on the floor that plainly stand. Not
-                    // a proof that the packing cannot stand.
+                    // Neither Clarabel's direction nor the Farkas LP's checks
+                    // out: no proof that the packing cannot stand, only that
+                    // the interior point and Clarabel both failed here.
                     self.log.push(json!({ "unverified_certificate": cert }));
                     Step::Failed(
                         Status::NumericalFailure,
