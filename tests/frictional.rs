@@ -363,15 +363,10 @@ fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
     converges_by_re_linearisation_without_admm(10_000);
 }
 
-/// `infeasible` claims that the packing cannot stand, so it is reported only
-/// when the linearisation about the stage-1 geometry has no admissible
-/// forces. On this bimodal bed the first step is admissible but moves disks
-/// by ~1e-2 r, and the linearisation about the moved bed is infeasible: a
-/// failure to find the equilibrium, with the certificate kept aside.
-#[test]
-fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the_packing() {
+/// A 1000-disk stage-1 bed with bimodal (bernoulli) radii.
+fn bernoulli_stage1_bed(seed: u64) -> Bed {
     let s = GenerateSettings {
-        seed: 128_728_123_335_686_875,
+        seed,
         sizes: granpack::sizes::SizeSettings {
             dist: granpack::sizes::DistKind::Bernoulli,
             ..Default::default()
@@ -382,7 +377,17 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
         },
         ..Default::default()
     };
-    let b = granpack::pipeline::stage1(&s).expect("stage 1 packs");
+    granpack::pipeline::stage1(&s).expect("stage 1 packs")
+}
+
+/// `infeasible` claims that the packing cannot stand, so it is reported only
+/// when the linearisation about the stage-1 geometry has no admissible
+/// forces. On this bimodal bed the first step is admissible but moves disks
+/// by ~1e-2 r, and the linearisation about the moved bed is infeasible: a
+/// failure to find the equilibrium, with the certificate kept aside.
+#[test]
+fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the_packing() {
+    let b = bernoulli_stage1_bed(128_728_123_335_686_875);
     let eq = solve(&b, SolverKind::Admm);
     let d = &eq.diagnostics;
     // Its first linearisation has admissible forces (the first step solved).
@@ -405,19 +410,7 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
 /// certificate names the falling disk apart from those that only roll.
 #[test]
 fn a_light_disk_that_cannot_stand_is_certified_on_a_bimodal_bed() {
-    let s = GenerateSettings {
-        seed: 16_490_336_266_968_443_936,
-        sizes: granpack::sizes::SizeSettings {
-            dist: granpack::sizes::DistKind::Bernoulli,
-            ..Default::default()
-        },
-        packing: granpack::front::PackingSettings {
-            n: Some(1000),
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let b = granpack::pipeline::stage1(&s).expect("stage 1 packs");
+    let b = bernoulli_stage1_bed(16_490_336_266_968_443_936);
     let eq = solve(&b, SolverKind::Admm);
     let d = &eq.diagnostics;
     assert_eq!(eq.status, Status::Infeasible, "{d:#}");
