@@ -399,7 +399,8 @@ impl<'a> Solve<'a> {
             if self.iterations >= self.inner_cap {
                 break;
             }
-            if residual <= ANDERSON_BELOW {
+            // Not after the last step: the bed reported is a solved one.
+            if residual <= ANDERSON_BELOW && outer < MAX_OUTER {
                 // A step that did not cut the residual by a tenth: the
                 // classes moved under the history (or the non-associated
                 // solve jumped), so it no longer describes the map.
