@@ -285,8 +285,9 @@ fn stage1_bed(n: usize, seed: u64) -> Bed {
     granpack::pipeline::stage1(&s).expect("stage 1 packs")
 }
 
-/// Both routes converge, pass `verify`, and agree on every force and the energy.
-fn routes_agree(n: usize, seed: u64) {
+/// Both routes converge, pass `verify`, and agree on every force and the
+/// energy; returns the scalable route's equilibrium.
+fn routes_agree(n: usize, seed: u64) -> Equilibrium {
     let b = stage1_bed(n, seed);
     let admm = solve(&b, SolverKind::Admm);
     let qp = solve(&b, SolverKind::Qp);
@@ -314,6 +315,7 @@ fn routes_agree(n: usize, seed: u64) {
         assert!((a.force - q.force).abs() <= 1e-6 * fmax);
         assert!((a.tangential - q.tangential).abs() <= 1e-6 * fmax);
     }
+    admm
 }
 
 #[test]
@@ -324,6 +326,20 @@ fn admm_and_clarabel_agree_on_a_100_disk_stage1_bed() {
 #[test]
 fn admm_and_clarabel_agree_on_a_1000_disk_stage1_bed() {
     routes_agree(1000, 1);
+}
+
+/// The re-linearisation route too (the support tree declines on this bed):
+/// Clarabel's first solve and the interior point's polish to the same
+/// classes, and the later steps follow the same path (measured: identical
+/// forces; Clarabel's route ~40 s, the scalable one ~8 s).
+#[test]
+fn admm_and_clarabel_agree_on_a_3000_disk_bed_through_the_re_linearisation() {
+    let eq = routes_agree(3000, 1);
+    assert!(
+        eq.diagnostics.get("support_tree_declined").is_some(),
+        "{:#}",
+        eq.diagnostics
+    );
 }
 
 /// Beds on which the support tree declines (a disk wedged between supports
