@@ -274,8 +274,17 @@ fn pyramid_below_tan_15_degrees_is_infeasible_with_a_certificate_naming_all_thre
 }
 
 fn stage1_bed(n: usize, seed: u64) -> Bed {
+    stage1_bed_of(n, seed, granpack::sizes::DistKind::default())
+}
+
+/// A stage-1 bed of `n` disks with radii from `dist` (defaults otherwise).
+fn stage1_bed_of(n: usize, seed: u64, dist: granpack::sizes::DistKind) -> Bed {
     let s = GenerateSettings {
         seed,
+        sizes: granpack::sizes::SizeSettings {
+            dist,
+            ..Default::default()
+        },
         packing: granpack::front::PackingSettings {
             n: Some(n),
             ..Default::default()
@@ -381,19 +390,7 @@ fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
 
 /// A 1000-disk stage-1 bed with bimodal (bernoulli) radii.
 fn bernoulli_stage1_bed(seed: u64) -> Bed {
-    let s = GenerateSettings {
-        seed,
-        sizes: granpack::sizes::SizeSettings {
-            dist: granpack::sizes::DistKind::Bernoulli,
-            ..Default::default()
-        },
-        packing: granpack::front::PackingSettings {
-            n: Some(1000),
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    granpack::pipeline::stage1(&s).expect("stage 1 packs")
+    stage1_bed_of(1000, seed, granpack::sizes::DistKind::Bernoulli)
 }
 
 /// `infeasible` claims that the packing cannot stand, so it is reported only

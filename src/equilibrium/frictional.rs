@@ -130,7 +130,8 @@ const NEAR_GAP: f64 = 1e-3;
 /// non-associated solve (far from convergence the classes still change and
 /// it rarely holds). Measured: from 1e-4 rather than 1e-6 a 3000-disk bed
 /// took 36 steps instead of 64, a 1e4-disk bed 107 instead of 167; with the
-/// back-off of [`NONASSOCIATED_RETRY`] they take more (59, 117) cheaper ones.
+/// back-off of [`NONASSOCIATED_RETRY`] they took more (59, 117) cheaper ones,
+/// before the Anderson mixing cut those to 32 and 74-82.
 const NONASSOCIATED_BELOW: f64 = 1e-4;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next.
@@ -976,11 +977,11 @@ impl<'a> Solve<'a> {
         if always_lp || (valid && p.op.n_disks <= LP_CHECK_MAX_DISKS) {
             match qp::farkas_lp(p) {
                 Ok((obj, x, st)) => {
-                    // The LP's direction is checked directly too: its
-                    // objective against the bed's weight misses a mechanism of light
-                    // disks (bernoulli beds: 1e-3 of the mean weight) does
-                    // work ~1e-4 of the bed's total weight, measured -9.2e-5
-                    // with the direction exactly in the dual cones.
+                    // The LP's direction is checked directly too: a mechanism
+                    // of light disks (bernoulli beds, 1e-3 of the mean weight)
+                    // does work of ~1e-4 of the bed's total weight (measured
+                    // -9.2e-5, the direction exactly in the dual cones), which
+                    // the objective test alone misses.
                     let bnorm: f64 = p.b.iter().map(|b| b.abs()).sum::<f64>().max(1e-300);
                     let checked = checked_certificate(p, &x);
                     let confirmed = checked.is_some() || obj < -1e-7 * bnorm;

@@ -3,6 +3,7 @@
 
 use proptest::prelude::*;
 
+use super::factor::Class;
 use super::network::{self, Link, Operator, Other};
 use super::problem::project;
 use crate::balance;
@@ -224,17 +225,82 @@ fn support_tree_places_every_disk_at_its_target_overlaps() {
     }
 }
 
-/// GMRES on the non-associated system agrees with the system assembled
-/// contact by contact (not through `Operator::apply`), on a stage-1 bed with
-/// a fifth of its contacts sliding either way.
-#[test]
-fn non_associated_gmres_solves_the_assembled_system() {
-    use super::factor::{Class, NonAssociated, Reduced, Stiffness};
-    use rand::{RngExt, SeedableRng};
+/// `M x` for the reduced system of `classes`, assembled contact by contact
+/// (not through `Operator::apply`): sticking `(g_n, kappa g_t)`, sliding
+/// without dilatancy `(g_n, s mu g_n)`, open nothing.
+fn assembled(op: &Operator, classes: &[Class], mu: f64, kappa: f64, x: &[f64]) -> Vec<f64> {
+    let mut mx = vec![0.0; x.len()];
+    for (c, class) in classes.iter().enumerate() {
+        let (m, dof, bn, bt) = op.local(c);
+        let gn: f64 = (0..m).map(|a| bn[a] * x[dof[a]]).sum();
+        let gt: f64 = (0..m).map(|a| bt[a] * x[dof[a]]).sum();
+        let (wn, wt) = match *class {
+            Class::Stick => (gn, kappa * gt),
+            Class::Slide(s) => (gn, s * mu * gn),
+            Class::Open => (0.0, 0.0),
+        };
+        for a in 0..m {
+            mx[dof[a]] += bn[a] * wn + bt[a] * wt;
+        }
+    }
+    mx
+}
+
+/// The operator of a 300-disk stage-1 bed at its stage-1 geometry.
+fn stage1_operator() -> Operator {
     let bed = stage1_bed(300);
     let links = network::links(&bed, 0.0);
     let geom = network::geometry(&bed, &links, &vec![[0.0; 2]; bed.disks.len()]);
-    let op = Operator::new(bed.disks.len(), &links, &geom);
+    Operator::new(bed.disks.len(), &links, &geom)
+}
+
+/// `|M x - b| / |b|` for the solution `x` of `solve` on `b = M x_true`
+/// (a right-hand side in the range: random classes can leave a disk free to
+/// roll, so the system may be singular; the polish's are consistent).
+fn relative_residual(
+    op: &Operator,
+    classes: &[Class],
+    (mu, kappa): (f64, f64),
+    solve: &mut dyn FnMut(&mut [f64]),
+) -> f64 {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let x_true: Vec<f64> = (0..3 * op.n_disks)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let b = assembled(op, classes, mu, kappa, &x_true);
+    let mut x = b.clone();
+    solve(&mut x);
+    let mx = assembled(op, classes, mu, kappa, &x);
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let diff: Vec<f64> = mx.iter().zip(&b).map(|(a, c)| a - c).collect();
+    norm(&diff) / norm(&b)
+}
+
+/// The Cholesky factor of the sticking system (pattern permuted once,
+/// values scattered into it) solves the system assembled contact by contact.
+#[test]
+fn stiffness_factor_solves_the_assembled_system() {
+    use super::factor::Stiffness;
+    let op = stage1_operator();
+    let classes = vec![Class::Stick; op.n_contacts()];
+    let (mu, kappa) = (0.5, 2.0 / 7.0);
+    let mut stiff = Stiffness::new(&op).expect("pattern");
+    stiff
+        .factor(&op, &classes, mu, kappa, 1e-12)
+        .expect("factorable");
+    let rel = relative_residual(&op, &classes, (mu, kappa), &mut |x| stiff.solve_in_place(x));
+    assert!(rel <= 1e-9, "relative residual {rel:e}");
+}
+
+/// GMRES on the non-associated system agrees with the system assembled
+/// contact by contact, on a stage-1 bed with a fifth of its contacts
+/// sliding either way.
+#[test]
+fn non_associated_gmres_solves_the_assembled_system() {
+    use super::factor::{NonAssociated, Reduced, Stiffness};
+    use rand::{RngExt, SeedableRng};
+    let op = stage1_operator();
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let (mu, kappa) = (0.5, 2.0 / 7.0);
     let classes: Vec<Class> = (0..op.n_contacts())
@@ -244,37 +310,10 @@ fn non_associated_gmres_solves_the_assembled_system() {
             _ => Class::Stick,
         })
         .collect();
-    let n = 3 * bed.disks.len();
     let mut stiff = Stiffness::new(&op).expect("pattern");
     let mut na = NonAssociated::new(&mut stiff, &op);
     na.factor_classes(&op, &classes, mu, kappa, 1e-12)
         .expect("factorable");
-    let assembled = |x: &[f64]| {
-        let mut mx = vec![0.0; n];
-        for (c, class) in classes.iter().enumerate() {
-            let (m, dof, bn, bt) = op.local(c);
-            let gn: f64 = (0..m).map(|a| bn[a] * x[dof[a]]).sum();
-            let gt: f64 = (0..m).map(|a| bt[a] * x[dof[a]]).sum();
-            let (wn, wt) = match *class {
-                Class::Stick => (gn, kappa * gt),
-                Class::Slide(s) => (gn, s * mu * gn),
-                Class::Open => (0.0, 0.0),
-            };
-            for a in 0..m {
-                mx[dof[a]] += bn[a] * wn + bt[a] * wt;
-            }
-        }
-        mx
-    };
-    // A right-hand side in the range (random classes can leave a disk free
-    // to roll, so the system may be singular; the polish's are consistent).
-    let x_true: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let b = assembled(&x_true);
-    let mut x = b.clone();
-    na.solve(&mut x);
-    let mx = assembled(&x);
-    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
-    let diff: Vec<f64> = mx.iter().zip(&b).map(|(a, c)| a - c).collect();
-    let rel = norm(&diff) / norm(&b);
+    let rel = relative_residual(&op, &classes, (mu, kappa), &mut |x| na.solve(x));
     assert!(rel <= 1e-8, "relative residual {rel:e}");
 }
