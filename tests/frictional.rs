@@ -357,8 +357,8 @@ fn admm_and_clarabel_agree_on_a_3000_disk_bed_through_the_re_linearisation() {
 /// non-associated solve. They must converge and pass `verify` without
 /// falling back to ADMM (the slow path: 35-70 s a step at 1e4 disks, where
 /// the solve did not finish before).
-fn converges_by_re_linearisation_without_admm(n: usize) {
-    let b = stage1_bed(n, GenerateSettings::default().seed);
+fn converges_by_re_linearisation_without_admm(n: usize, seed: u64) -> Equilibrium {
+    let b = stage1_bed(n, seed);
     let eq = solve(&b, SolverKind::Admm);
     assert_sound(&b, &eq);
     let d = &eq.diagnostics;
@@ -375,17 +375,29 @@ fn converges_by_re_linearisation_without_admm(n: usize) {
     relaxed.metrics = granpack::metrics::measure(&relaxed);
     let report = granpack::verify::verify(&relaxed, &Default::default());
     assert!(report.violations.is_empty(), "{}", report.summary());
+    eq
 }
 
 #[test]
 fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
-    converges_by_re_linearisation_without_admm(3000);
+    converges_by_re_linearisation_without_admm(3000, GenerateSettings::default().seed);
+}
+
+/// The bed on which Anderson's mixing, its history dropped at every other
+/// step, held the residual near 5e-5 until the step cap (200 steps; plain
+/// steps converge in 34). With the cool-down after a drop it converges in
+/// ~35 steps, and the stall guard would end the mixing if it stalled again.
+#[test]
+fn the_2000_disk_bed_where_the_mixing_stalled_converges() {
+    let eq = converges_by_re_linearisation_without_admm(2000, 1);
+    let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
+    assert!(steps < 100, "{steps} steps: {:#}", eq.diagnostics);
 }
 
 /// About a minute in release on this 2-core machine.
 #[test]
 fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
-    converges_by_re_linearisation_without_admm(10_000);
+    converges_by_re_linearisation_without_admm(10_000, GenerateSettings::default().seed);
 }
 
 /// A 1000-disk stage-1 bed with bimodal (bernoulli) radii.

@@ -76,8 +76,9 @@
 //!
 //! The creep is what costs: the residual falls 5-20 % a step. Below 1e-2
 //! the next linearisation point is Anderson's mix of the last six
-//! ([`anderson`]) rather than the last solved configuration (measured: a
-//! 3000-disk bed in 32 outer steps instead of 59, a 1e4-disk bed in 74-82
+//! ([`anderson`]) rather than the last solved configuration, with plain
+//! steps after any step that does not cut the residual (measured: a
+//! 3000-disk bed in 34 outer steps instead of 59, a 1e4-disk bed in 53
 //! instead of 117).
 
 //! # Displacements
@@ -150,16 +151,25 @@ const INEXACT_MERIT: f64 = 1e-7;
 /// may be inexact: below it the steps are polished, so the last one is exact.
 const INEXACT_ABOVE: f64 = 1e-4;
 /// Anderson acceleration of the re-linearisation ([`anderson`]): the
-/// number of past steps mixed, the residual below which it starts (above
-/// it hundreds of classes change a step and the history misleads), and the
-/// least relative fall of the residual a step must make to keep the history.
+/// number of past steps mixed, and the residual below which it starts
+/// (above it hundreds of classes change a step and the history misleads).
 /// Measured on the default 3000-disk bed: 32 outer steps instead of 59 (3,
-/// 6 or 10 steps mixed alike; from the first step, 71); at 1e4 disks 74-82
-/// instead of 117. Without the guard the history outlived class changes and
-/// the residual stalled near 1e-6 (97 steps).
+/// 6 or 10 steps mixed alike; from the first step, 71).
 const ANDERSON_DEPTH: usize = 6;
 const ANDERSON_BELOW: f64 = 1e-2;
-const ANDERSON_GUARD: f64 = 0.9;
+/// The history is dropped after a step that does not cut the residual (by
+/// this factor), and the next [`ANDERSON_COOLDOWN`] steps are plain ones
+/// (they follow the new classes, and the history restarts from them); the
+/// mixing stops for good once the best residual is [`ANDERSON_STALL`] steps
+/// old. Measured on the default beds of 1500-3000 disks, seeds 1-6 (20
+/// that take the re-linearisation): with a guard of 0.9 and no cool-down
+/// the history was dropped at every other step on one (seed 1, 2000
+/// disks) and its residual stalled near 5e-5 until the step cap (200), where
+/// plain steps converge in 34; with these, 888 steps in all against 1124
+/// (seeds 1-3 alone: 476 against 702, and 741 plain).
+const ANDERSON_GUARD: f64 = 1.0;
+const ANDERSON_COOLDOWN: usize = 2;
+const ANDERSON_STALL: usize = 20;
 /// Rounds of the polish warm-started from the previous step's classes
 /// (measured at 1e4 disks: 2-6 when it settles; the rest ran to any cap).
 const WARM_ROUNDS: usize = 6;
@@ -326,6 +336,8 @@ impl<'a> Solve<'a> {
         let mut outer = 0;
         let mut anderson = Anderson::new(ANDERSON_DEPTH);
         let mut anderson_resets = 0;
+        let mut cooldown = 0;
+        let mut anderson_off_at: Option<usize> = None;
         while outer < MAX_OUTER && n > 0 {
             outer += 1;
             let x_k = self.state_vector();
@@ -401,17 +413,25 @@ impl<'a> Solve<'a> {
                 break;
             }
             // Not after the last step: the bed reported is a solved one.
-            if residual <= ANDERSON_BELOW && outer < MAX_OUTER {
-                // A step that did not cut the residual by a tenth: the
-                // classes moved under the history (or the non-associated
-                // solve jumped), so it no longer describes the map.
+            if residual <= ANDERSON_BELOW && outer < MAX_OUTER && anderson_off_at.is_none() {
+                // A step that did not cut the residual: the classes moved
+                // under the history (or the non-associated solve jumped), so
+                // it no longer describes the map; plain steps rebuild it.
                 if history.len() >= 2 && residual > ANDERSON_GUARD * history[history.len() - 2] {
                     anderson.reset();
                     anderson_resets += 1;
+                    cooldown = ANDERSON_COOLDOWN;
                 }
-                let solved = self.state_vector();
-                let next = anderson.next(&x_k, &solved);
-                self.set_state_vector(&next);
+                if since_best(&history) >= ANDERSON_STALL {
+                    anderson.reset();
+                    anderson_off_at = Some(outer);
+                } else if cooldown > 0 {
+                    cooldown -= 1;
+                } else {
+                    let solved = self.state_vector();
+                    let next = anderson.next(&x_k, &solved);
+                    self.set_state_vector(&next);
+                }
             }
         }
         if n == 0 {
@@ -422,6 +442,7 @@ impl<'a> Solve<'a> {
             "outer_iterations": outer,
             "inner_iterations": self.iterations,
             "anderson_resets": anderson_resets,
+            "anderson_off_at": anderson_off_at,
             "residual_history": history,
             "force_overlap_mismatch_history": mismatch_history,
             "residual": if residual.is_finite() { json!(residual) } else { json!(null) },
@@ -1164,4 +1185,17 @@ fn effective_g(bed: &Bed) -> f64 {
     } else {
         1.0
     }
+}
+
+/// Steps since the smallest residual of `history` (0: the last is the smallest).
+fn since_best(history: &[f64]) -> usize {
+    let best = history
+        .iter()
+        .enumerate()
+        .fold(
+            (0, f64::INFINITY),
+            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
+        )
+        .0;
+    history.len().saturating_sub(1 + best)
 }
