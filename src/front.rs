@@ -288,24 +288,40 @@ impl Front {
 
     /// Centre tangent to the entities `a` (left) and `b` (right) on the outer
     /// side of the front, closed form. `None` when no such centre exists.
+    #[inline]
     fn tangent(&self, a: u32, b: u32, r: f64) -> Option<(f64, f64)> {
+        // Two disks is the case of nearly every call: inlined, apart from the walls.
+        if a >= FIRST_DISK && b >= FIRST_DISK {
+            self.disk_tangent(a as usize, b as usize, r)
+        } else {
+            self.wall_tangent(a, b, r)
+        }
+    }
+
+    /// [`Front::tangent`] of disks `i` (left) and `j` (right).
+    #[inline(always)]
+    fn disk_tangent(&self, i: usize, j: usize, r: f64) -> Option<(f64, f64)> {
+        let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
+        let (ra, rb) = (self.r[i] + r, self.r[j] + r);
+        let (dx, dy) = (xb - xa, yb - ya);
+        let d2 = dx * dx + dy * dy;
+        let d = d2.sqrt();
+        if d > ra + rb || d < (ra - rb).abs() || d == 0.0 {
+            return None;
+        }
+        let along = (ra * ra - rb * rb + d2) / (2.0 * d);
+        let h = (ra * ra - along * along).max(0.0).sqrt();
+        let (ex, ey) = (dx / d, dy / d);
+        // The outer side is to the left of a -> b.
+        Some((xa + along * ex - h * ey, ya + along * ey + h * ex))
+    }
+
+    /// [`Front::tangent`] when `a` or `b` is a wall.
+    #[inline(never)]
+    fn wall_tangent(&self, a: u32, b: u32, r: f64) -> Option<(f64, f64)> {
         let w = self.width;
         match (Self::disk(a), Self::disk(b)) {
-            (Some(i), Some(j)) => {
-                let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
-                let (ra, rb) = (self.r[i] + r, self.r[j] + r);
-                let (dx, dy) = (xb - xa, yb - ya);
-                let d2 = dx * dx + dy * dy;
-                let d = d2.sqrt();
-                if d > ra + rb || d < (ra - rb).abs() || d == 0.0 {
-                    return None;
-                }
-                let along = (ra * ra - rb * rb + d2) / (2.0 * d);
-                let h = (ra * ra - along * along).max(0.0).sqrt();
-                let (ex, ey) = (dx / d, dy / d);
-                // The outer side is to the left of a -> b.
-                Some((xa + along * ex - h * ey, ya + along * ey + h * ex))
-            }
+            (Some(i), Some(j)) => self.disk_tangent(i, j, r),
             (None, Some(j)) => {
                 let ([xb, yb], rb) = (self.xy[j], self.r[j] + r);
                 match a {
@@ -767,8 +783,11 @@ pub fn pack(
                         heap.push(e);
                     }
                 }
-                push(&mut heap, &f, c.left, e);
-                push(&mut heap, &f, e, c.right);
+                // Both keys before either push: the two tangents overlap, rather
+                // than the second waiting on the first push's data-dependent branches.
+                let (left_key, right_key) = (f.key(c.left, e, r_ref), f.key(e, c.right, r_ref));
+                heap.push(entry(order_key(left_key), c.left, e));
+                heap.push(entry(order_key(right_key), e, c.right));
             }
         }
         Order::Sweep => {
