@@ -232,21 +232,28 @@ impl DiskGrid {
 /// and a normal-size one 3 % of its disks beyond the fourth (measured).
 pub const SLOTS: usize = 4;
 
-/// The disks of one [`DiskSlotGrid`] cell, coordinates in lanes (x of every
+/// One [`DiskSlotGrid`] cell: its disks' coordinates in lanes (x of every
 /// slot, then y, then r) so that the overlap test of a cell is one
-/// vectorised pass with no loads through ids. A free slot is at infinity
-/// with radius 0 and overlaps nothing.
+/// vectorised pass with no loads through ids, then the slots' ids and the
+/// head of the cell's spill list, so that a query reads one run of cells per
+/// row. A free slot is at infinity with radius 0 and overlaps nothing.
 #[derive(Debug, Clone, Copy)]
-struct Lanes {
+struct SlotCell {
     x: [f64; SLOTS],
     y: [f64; SLOTS],
     r: [f64; SLOTS],
+    /// The slots' ids, 0 when free.
+    ids: [u32; SLOTS],
+    /// First entry of the cell's spill list in `spill`, `NONE` when none.
+    spill_head: u32,
 }
 
-const FREE: Lanes = Lanes {
+const FREE: SlotCell = SlotCell {
     x: [f64::INFINITY; SLOTS],
     y: [f64::INFINITY; SLOTS],
     r: [0.0; SLOTS],
+    ids: [0; SLOTS],
+    spill_head: NONE,
 };
 
 /// A disk beyond the [`SLOTS`] of its cell.
@@ -273,19 +280,15 @@ fn overlaps(cx: f64, cy: f64, cr: f64, x: f64, y: f64, r: f64, shrink: f64) -> b
 /// "does this candidate overlap anything" reads a few
 /// contiguous cells and tests four slots at a time, instead of loading each
 /// id's disk from the disk arrays (measured: that test was ~20 % of stage
-/// 1). Costs ~37 B per disk at 0.32 cells per disk (normal sizes, cell side
+/// 1). Costs ~38 B per disk at 0.32 cells per disk (normal sizes, cell side
 /// `2 rmax`), against ~7 for a grid of ids alone (the previous version).
 #[derive(Debug, Clone)]
 pub struct DiskSlotGrid {
     inv_cell: f64,
     cols: usize,
-    /// Rows allocated: `ids.len() / cols`, kept to spare a division per query.
+    /// Rows allocated: `cells.len() / cols`, kept to spare a division per query.
     rows: usize,
-    lanes: Vec<Lanes>,
-    /// The slots' ids, 0 when free.
-    ids: Vec<[u32; SLOTS]>,
-    /// Per cell: first entry of its spill list in `spill`, `NONE` when none.
-    spill_head: Vec<u32>,
+    cells: Vec<SlotCell>,
     spill: Vec<Spilled>,
 }
 
@@ -296,19 +299,23 @@ impl DiskSlotGrid {
             inv_cell: 1.0 / cell,
             cols: ((width / cell).ceil() as usize).max(1),
             rows: 0,
-            lanes: Vec::new(),
-            ids: Vec::new(),
-            spill_head: Vec::new(),
+            cells: Vec::new(),
             spill: Vec::new(),
         }
     }
 
+    /// Column of `x`, clamped to the grid. Through `i64`: the float-to-`usize`
+    /// conversion saturates at both ends and costs twice the instructions,
+    /// for the same result after the clamp.
     #[inline]
-    fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
-        (
-            ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1),
-            (y * self.inv_cell).max(0.0) as usize,
-        )
+    fn col_of(&self, x: f64) -> usize {
+        ((x * self.inv_cell) as i64).clamp(0, self.cols as i64 - 1) as usize
+    }
+
+    /// Row of `y` (0 below the floor; may lie above the allocated rows).
+    #[inline]
+    fn row_of(&self, y: f64) -> usize {
+        ((y * self.inv_cell) as i64).max(0) as usize
     }
 
     /// Reserves the rows up to height `height` (m), so that inserts below it
@@ -318,43 +325,35 @@ impl DiskSlotGrid {
             return;
         }
         let cells = ((height * self.inv_cell).ceil() + 1.0) * self.cols as f64;
-        let cells = (cells.min((1u64 << 28) as f64) as usize).saturating_sub(self.ids.len());
-        self.lanes.reserve_exact(cells);
-        self.ids.reserve_exact(cells);
-        self.spill_head.reserve_exact(cells);
+        let cells = (cells.min((1u64 << 28) as f64) as usize).saturating_sub(self.cells.len());
+        self.cells.reserve_exact(cells);
     }
 
     /// Adds disk `id` (not 0) centred at `(x, y)` with radius `r`.
     pub fn insert(&mut self, id: u32, x: f64, y: f64, r: f64) {
         debug_assert_ne!(id, 0);
-        let (c, row) = self.cell_of(x, y);
+        let (c, row) = (self.col_of(x), self.row_of(y));
         let needed = (row + 1) * self.cols;
-        if self.ids.len() < needed {
+        if self.cells.len() < needed {
             // Grow by a quarter at least: amortised O(1) with little overshoot.
-            let target = needed.max(self.ids.len() + self.ids.len() / 4);
-            self.lanes.reserve_exact(target - self.lanes.len());
-            self.ids.reserve_exact(target - self.ids.len());
-            self.spill_head
-                .reserve_exact(target - self.spill_head.len());
-            self.lanes.resize(needed, FREE);
-            self.ids.resize(needed, [0; SLOTS]);
-            self.spill_head.resize(needed, NONE);
+            let target = needed.max(self.cells.len() + self.cells.len() / 4);
+            self.cells.reserve_exact(target - self.cells.len());
+            self.cells.resize(needed, FREE);
             self.rows = row + 1;
         }
-        let cell = row * self.cols + c;
-        if let Some(k) = self.ids[cell].iter().position(|&s| s == 0) {
-            self.ids[cell][k] = id;
-            let l = &mut self.lanes[cell];
-            (l.x[k], l.y[k], l.r[k]) = (x, y, r);
+        let cell = &mut self.cells[row * self.cols + c];
+        if let Some(k) = cell.ids.iter().position(|&s| s == 0) {
+            cell.ids[k] = id;
+            (cell.x[k], cell.y[k], cell.r[k]) = (x, y, r);
         } else {
             self.spill.push(Spilled {
                 x,
                 y,
                 r,
                 id,
-                next: self.spill_head[cell],
+                next: cell.spill_head,
             });
-            self.spill_head[cell] = (self.spill.len() - 1) as u32;
+            cell.spill_head = (self.spill.len() - 1) as u32;
         }
     }
 
@@ -375,31 +374,29 @@ impl DiskSlotGrid {
         if self.rows == 0 {
             return false;
         }
-        let (c0, r0) = self.cell_of(x - reach, y - reach);
-        let (c1, r1) = self.cell_of(x + reach, y + reach);
+        let (c0, c1) = (self.col_of(x - reach), self.col_of(x + reach));
+        let (r0, r1) = (self.row_of(y - reach), self.row_of(y + reach));
         let r1 = r1.min(self.rows - 1);
         for row in r0..=r1 {
-            let (lo, hi) = (row * self.cols + c0, row * self.cols + c1);
-            for (lanes, ids) in self.lanes[lo..=hi].iter().zip(&self.ids[lo..=hi]) {
+            let base = row * self.cols;
+            for cell in &self.cells[base + c0..=base + c1] {
                 // Every slot is tested, free ones too: no branch on how full a
                 // cell is. The supports touch the candidate, so they seldom
                 // pass the test; they are excluded only when something did.
                 let mut hit = false;
                 for k in 0..SLOTS {
-                    hit |= overlaps(lanes.x[k], lanes.y[k], lanes.r[k], x, y, r, shrink);
+                    hit |= overlaps(cell.x[k], cell.y[k], cell.r[k], x, y, r, shrink);
                 }
                 if hit
                     && (0..SLOTS).any(|k| {
-                        ids[k] != a
-                            && ids[k] != b
-                            && overlaps(lanes.x[k], lanes.y[k], lanes.r[k], x, y, r, shrink)
+                        cell.ids[k] != a
+                            && cell.ids[k] != b
+                            && overlaps(cell.x[k], cell.y[k], cell.r[k], x, y, r, shrink)
                     })
                 {
                     return true;
                 }
-            }
-            for &head in &self.spill_head[lo..=hi] {
-                let mut s = head;
+                let mut s = cell.spill_head;
                 while s != NONE {
                     let d = &self.spill[s as usize];
                     if d.id != a && d.id != b && overlaps(d.x, d.y, d.r, x, y, r, shrink) {
