@@ -559,6 +559,34 @@ impl Front {
     fn key(&self, a: u32, b: u32, r_ref: f64) -> f64 {
         self.tangent(a, b, r_ref).map_or(f64::INFINITY, |(_, y)| y)
     }
+
+    /// [`Front::key`] of the pockets `(a, e)` and `(e, b)` either side of disk `e`.
+    fn keys_around(&self, a: u32, e: u32, b: u32, r_ref: f64) -> (f64, f64) {
+        if a < FIRST_DISK || b < FIRST_DISK {
+            return (self.key(a, e, r_ref), self.key(e, b, r_ref));
+        }
+        let (a, e, b) = (a as usize, e as usize, b as usize);
+        (self.disk_key(a, e, r_ref), self.disk_key(e, b, r_ref))
+    }
+
+    /// [`Front::key`] of the pocket of disks `i` and `j`: the operations of
+    /// [`Front::disk_tangent`] for `y` (so the same bits), with no branch on
+    /// whether the disks are too far apart, so that the two keys of a new
+    /// disk run side by side (measured -2 % instructions).
+    #[inline(always)]
+    fn disk_key(&self, i: usize, j: usize, r: f64) -> f64 {
+        let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
+        let (ra, rb) = (self.r[i] + r, self.r[j] + r);
+        let (dx, dy) = (xb - xa, yb - ya);
+        let d2 = dx * dx + dy * dy;
+        let d = d2.sqrt();
+        let along = (ra * ra - rb * rb + d2) / (2.0 * d);
+        let h = (ra * ra - along * along).max(0.0).sqrt();
+        let (ex, ey) = (dx / d, dy / d);
+        let y = ya + along * ey + h * ex;
+        let apart = d > ra + rb || d < (ra - rb).abs() || d == 0.0;
+        if apart { f64::INFINITY } else { y }
+    }
 }
 
 /// Queue entry ordered by landing height, then by entity ids (deterministic
@@ -583,16 +611,25 @@ fn parts(e: Entry) -> (u64, u32, u32) {
 /// came from the bottom).
 struct PocketQueue {
     heap: Vec<Entry>,
+    /// The last entry pushed, held outside the heap: the next pop either
+    /// returns it or puts it at the root in the popped entry's place, which
+    /// spares its sift up from the bottom and the last entry's.
+    held: Option<Entry>,
 }
 
 impl PocketQueue {
     fn new() -> Self {
-        PocketQueue { heap: Vec::new() }
+        PocketQueue {
+            heap: Vec::new(),
+            held: None,
+        }
     }
 
     fn push(&mut self, e: Entry) {
-        self.heap.push(e);
-        self.sift_up(self.heap.len() - 1, e);
+        if let Some(older) = self.held.replace(e) {
+            self.heap.push(older);
+            self.sift_up(self.heap.len() - 1, older);
+        }
     }
 
     /// Puts `e` at the hole `i` or above it.
@@ -611,11 +648,20 @@ impl PocketQueue {
     }
 
     fn pop(&mut self) -> Option<Entry> {
-        let last = self.heap.pop()?;
-        let h = &mut self.heap[..];
-        let Some(&top) = h.first() else {
-            return Some(last);
+        let (top, fill) = match self.held.take() {
+            Some(held) => match self.heap.first() {
+                Some(&top) if top < held => (top, held),
+                _ => return Some(held),
+            },
+            None => {
+                let last = self.heap.pop()?;
+                match self.heap.first() {
+                    Some(&top) => (top, last),
+                    None => return Some(last),
+                }
+            }
         };
+        let h = &mut self.heap[..];
         let mut i = 0;
         // Full families of four: the least child without branching on the
         // comparisons (they go either way), moved up into the hole.
@@ -633,7 +679,7 @@ impl PocketQueue {
             h[i] = m;
             i = 4 * i + 1 + k;
         }
-        self.sift_up(i, last);
+        self.sift_up(i, fill);
         Some(top)
     }
 }
@@ -785,7 +831,7 @@ pub fn pack(
                 }
                 // Both keys before either push: the two tangents overlap, rather
                 // than the second waiting on the first push's data-dependent branches.
-                let (left_key, right_key) = (f.key(c.left, e, r_ref), f.key(e, c.right, r_ref));
+                let (left_key, right_key) = f.keys_around(c.left, e, c.right, r_ref);
                 heap.push(entry(order_key(left_key), c.left, e));
                 heap.push(entry(order_key(right_key), e, c.right));
             }
