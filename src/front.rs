@@ -132,7 +132,9 @@ pub const TOL: f64 = 1e-9;
 /// Longest walk along the front when looking for the overlapped front entity.
 const MAX_WALK: usize = 256;
 /// Steps of that walk tried before the grid is asked whether anything overlaps.
-const NEAR_WALK: usize = 2;
+/// The first step finds 99 % of the re-placements (1e6 disks); a second one
+/// found 0.8 % more for two extra overlap tests on every accepted candidate.
+const NEAR_WALK: usize = 1;
 /// Most re-placements of one candidate before the attempt is aborted.
 const MAX_REPLACE: usize = 64;
 /// Most pockets one disk tries before the fallback placement is taken.
