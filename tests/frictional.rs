@@ -400,6 +400,22 @@ fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
     converges_by_re_linearisation_without_admm(10_000, GenerateSettings::default().seed);
 }
 
+/// A polydisperse bed with a light disk that is nearly a mechanism (one
+/// sticking contact at 97 % of its cone, one sliding): its polish settles
+/// but balances only to the round-off floor of the solve (2e-9 of the
+/// disk's weight), which used to send the step to ADMM and end the bed at
+/// the iteration cap. The step now stands and the bed converges.
+#[test]
+fn a_polish_at_its_round_off_floor_does_not_end_at_the_admm_cap() {
+    let b = stage1_bed_of(2000, 1, granpack::sizes::DistKind::Exponential);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_sound(&b, &eq);
+    let mut relaxed = eq.applied_to(&b, Model::Frictional);
+    relaxed.metrics = granpack::metrics::measure(&relaxed);
+    let report = granpack::verify::verify(&relaxed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+}
+
 /// A 1000-disk stage-1 bed with bimodal (bernoulli) radii.
 fn bernoulli_stage1_bed(seed: u64) -> Bed {
     stage1_bed_of(1000, seed, granpack::sizes::DistKind::Bernoulli)

@@ -173,6 +173,10 @@ const ANDERSON_STALL: usize = 20;
 /// Rounds of the polish warm-started from the previous step's classes
 /// (measured at 1e4 disks: 2-6 when it settles; the rest ran to any cap).
 const WARM_ROUNDS: usize = 6;
+/// Largest balance residual of a settled polish, relative to the
+/// tolerance, taken as the solve's round-off floor rather than as a class
+/// set that cannot carry the load ([`Solve::at_round_off_floor`]).
+const ROUND_OFF_FLOOR: f64 = 1e3;
 /// Cap on interior-point iterations before ADMM takes over.
 const IPM_MAX_ITER: usize = 80;
 /// Cap on force/position rounds of the support-tree route.
@@ -742,7 +746,7 @@ impl<'a> Solve<'a> {
                     "polish_s": t1.elapsed().as_secs_f64(),
                     "linear_residual": pol.residual,
                 }));
-                if !pol.converged {
+                if !pol.converged && !self.at_round_off_floor(&pol) {
                     return Step::Failed(
                         Status::NumericalFailure,
                         "the polish found no consistent active set from Clarabel's".into(),
@@ -853,8 +857,12 @@ impl<'a> Solve<'a> {
                 classes: sol.classes,
                 rounds: 0,
                 converged: true,
+                settled: true,
                 residual: sol.merit,
             }));
+        }
+        if !pol.converged && self.at_round_off_floor(&pol) {
+            return Some(Step::Solved(pol));
         }
         if !pol.converged {
             // Degenerate contacts (on a cone's edge) can defeat the polish
@@ -865,6 +873,19 @@ impl<'a> Solve<'a> {
             return None;
         }
         Some(Step::Solved(pol))
+    }
+
+    /// Whether a polish that settled its classes but did not balance to its
+    /// target stopped at the solve's round-off floor, so that its step can
+    /// stand (the next linearisation corrects it; the bed is converged only
+    /// when the final geometry balances to the tolerance). Measured on a
+    /// 2000-disk exponential bed: a light disk on one sticking contact at 97 %
+    /// of its cone and one sliding one is nearly a mechanism, its increment
+    /// ~1e5 overlap scales, and the forces recovered from it lose digits to
+    /// cancellation: 2e-9 of its weight, above the polish's 5e-10, sent the
+    /// step to ADMM, which never settled (the bed ended at the iteration cap).
+    fn at_round_off_floor(&self, pol: &Polished) -> bool {
+        pol.settled && pol.residual <= ROUND_OFF_FLOOR * self.tol
     }
 
     /// A step of the scalable method: the warm polish from the previous

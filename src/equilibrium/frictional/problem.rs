@@ -123,6 +123,10 @@ pub(crate) struct Polished {
     pub rounds: usize,
     /// Whether the classes are consistent with the cones (an exact KKT point).
     pub converged: bool,
+    /// Whether the classes settled (consistent with the cones), balanced or
+    /// not: a class set that does not balance to the target only because the
+    /// solve has reached its round-off floor is settled but not converged.
+    pub settled: bool,
     /// Largest per-disk balance residual of the linearised problem.
     pub residual: f64,
 }
@@ -234,6 +238,7 @@ pub(crate) fn polish(
                 classes,
                 rounds,
                 converged: balanced,
+                settled: true,
                 residual,
             });
         }
@@ -254,6 +259,7 @@ pub(crate) fn polish(
                 classes,
                 rounds,
                 converged: admissible && balanced,
+                settled: admissible,
                 residual,
             });
         }
