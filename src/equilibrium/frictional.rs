@@ -821,9 +821,12 @@ impl<'a> Solve<'a> {
         let stiff = self.stiff.as_mut().expect("built above");
         if !sol.converged {
             self.iterations += sol.iterations;
-            self.log.push(
-                json!({ "ipm_iterations": sol.iterations, "ipm_converged": false, "ipm_s": t_ipm }),
-            );
+            self.log.push(json!({
+                "ipm_iterations": sol.iterations,
+                "ipm_converged": false,
+                "ipm_merit": sol.merit,
+                "ipm_s": t_ipm,
+            }));
             return None;
         }
         // Where an inexact step will do, a polish that has not settled in a
