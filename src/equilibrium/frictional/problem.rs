@@ -242,7 +242,8 @@ pub(crate) fn polish(
                 residual,
             });
         }
-        if rounds >= max_rounds || prev_sets.contains(&next) {
+        let cycle = prev_sets.contains(&next);
+        if rounds >= max_rounds || cycle {
             // A cycle between sets that differ only at contacts whose trial
             // force sits (nearly) on the cone's edge: the re-linearisation
             // drives sliding contacts there (its fixed point has no further
@@ -259,7 +260,8 @@ pub(crate) fn polish(
                 classes,
                 rounds,
                 converged: admissible && balanced,
-                settled: admissible,
+                // At the round cap with classes still changing they did not settle.
+                settled: admissible && cycle,
                 residual,
             });
         }
