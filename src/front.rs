@@ -303,19 +303,28 @@ impl Front {
     /// [`Front::tangent`] of disks `i` (left) and `j` (right).
     #[inline(always)]
     fn disk_tangent(&self, i: usize, j: usize, r: f64) -> Option<(f64, f64)> {
-        let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
-        let (ra, rb) = (self.r[i] + r, self.r[j] + r);
-        let (dx, dy) = (xb - xa, yb - ya);
-        let d2 = dx * dx + dy * dy;
-        let d = d2.sqrt();
-        if d > ra + rb || d < (ra - rb).abs() || d == 0.0 {
+        let pair = self.disk_pair(i, j, r);
+        if pair.apart() {
             return None;
         }
-        let along = (ra * ra - rb * rb + d2) / (2.0 * d);
-        let h = (ra * ra - along * along).max(0.0).sqrt();
-        let (ex, ey) = (dx / d, dy / d);
-        // The outer side is to the left of a -> b.
-        Some((xa + along * ex - h * ey, ya + along * ey + h * ex))
+        Some(pair.centre())
+    }
+
+    #[inline(always)]
+    fn disk_pair(&self, i: usize, j: usize, r: f64) -> DiskPair {
+        let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
+        let (dx, dy) = (xb - xa, yb - ya);
+        let d2 = dx * dx + dy * dy;
+        DiskPair {
+            xa,
+            ya,
+            dx,
+            dy,
+            d2,
+            d: d2.sqrt(),
+            ra: self.r[i] + r,
+            rb: self.r[j] + r,
+        }
     }
 
     /// [`Front::tangent`] when `a` or `b` is a wall.
@@ -571,23 +580,47 @@ impl Front {
         (self.disk_key(a, e, r_ref), self.disk_key(e, b, r_ref))
     }
 
-    /// [`Front::key`] of the pocket of disks `i` and `j`: the operations of
-    /// [`Front::disk_tangent`] for `y` (so the same bits), with no branch on
+    /// [`Front::key`] of the pocket of disks `i` and `j`, with no branch on
     /// whether the disks are too far apart, so that the two keys of a new
     /// disk run side by side (measured -2 % instructions).
     #[inline(always)]
     fn disk_key(&self, i: usize, j: usize, r: f64) -> f64 {
-        let ([xa, ya], [xb, yb]) = (self.xy[i], self.xy[j]);
-        let (ra, rb) = (self.r[i] + r, self.r[j] + r);
-        let (dx, dy) = (xb - xa, yb - ya);
-        let d2 = dx * dx + dy * dy;
-        let d = d2.sqrt();
-        let along = (ra * ra - rb * rb + d2) / (2.0 * d);
+        let pair = self.disk_pair(i, j, r);
+        let y = pair.centre().1;
+        if pair.apart() { f64::INFINITY } else { y }
+    }
+}
+
+/// Two disks' centres `a`, `b` (offset `d`, length `d`) and the distances
+/// `ra`, `rb` a new disk's centre keeps from them.
+struct DiskPair {
+    xa: f64,
+    ya: f64,
+    dx: f64,
+    dy: f64,
+    d2: f64,
+    d: f64,
+    ra: f64,
+    rb: f64,
+}
+
+impl DiskPair {
+    /// Whether the two circles miss each other (no tangent centre).
+    #[inline(always)]
+    fn apart(&self) -> bool {
+        let (d, ra, rb) = (self.d, self.ra, self.rb);
+        d > ra + rb || d < (ra - rb).abs() || d == 0.0
+    }
+
+    /// The centre on the outer side of the front (to the left of a -> b);
+    /// meaningless when [`DiskPair::apart`].
+    #[inline(always)]
+    fn centre(&self) -> (f64, f64) {
+        let (ra, rb, d) = (self.ra, self.rb, self.d);
+        let along = (ra * ra - rb * rb + self.d2) / (2.0 * d);
         let h = (ra * ra - along * along).max(0.0).sqrt();
-        let (ex, ey) = (dx / d, dy / d);
-        let y = ya + along * ey + h * ex;
-        let apart = d > ra + rb || d < (ra - rb).abs() || d == 0.0;
-        if apart { f64::INFINITY } else { y }
+        let (ex, ey) = (self.dx / d, self.dy / d);
+        (self.xa + along * ex - h * ey, self.ya + along * ey + h * ex)
     }
 }
 

@@ -153,8 +153,9 @@ const INEXACT_ABOVE: f64 = 1e-4;
 /// Anderson acceleration of the re-linearisation ([`anderson`]): the
 /// number of past steps mixed, and the residual below which it starts
 /// (above it hundreds of classes change a step and the history misleads).
-/// Measured on the default 3000-disk bed: 32 outer steps instead of 59 (3,
-/// 6 or 10 steps mixed alike; from the first step, 71).
+/// Measured on the default 3000-disk bed in session 5, with the first guard
+/// below: 32 outer steps instead of 59 (3, 6 or 10 steps mixed alike; from
+/// the first step, 71).
 const ANDERSON_DEPTH: usize = 6;
 const ANDERSON_BELOW: f64 = 1e-2;
 /// The history is dropped after a step that does not cut the residual (by
@@ -1213,13 +1214,11 @@ fn effective_g(bed: &Bed) -> f64 {
 
 /// Steps since the smallest residual of `history` (0: the last is the smallest).
 fn since_best(history: &[f64]) -> usize {
+    // The first of equal minima, as the residuals are finite.
     let best = history
         .iter()
         .enumerate()
-        .fold(
-            (0, f64::INFINITY),
-            |b, (i, &v)| if v < b.1 { (i, v) } else { b },
-        )
-        .0;
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |(i, _)| i);
     history.len().saturating_sub(1 + best)
 }
