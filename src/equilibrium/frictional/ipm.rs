@@ -133,6 +133,7 @@ pub(crate) fn solve(
     let mut work_f = vec![0.0; 2 * nc];
     let mut bt_y = vec![0.0; 2 * nc];
     let mut rhs = vec![0.0; nd];
+    let mut bty = vec![0.0; 2 * nc];
     let (mut aff, mut step, mut fix) = (
         Direction::new(nc, nd),
         Direction::new(nc, nd),
@@ -232,15 +233,36 @@ pub(crate) fn solve(
                 }
                 stiff.solve_in_place(&mut rhs);
                 d.y.copy_from_slice(&rhs);
-                p.op.apply_t(&d.y, &mut d.f);
+                p.op.apply_t(&d.y, &mut bty);
+                d.f.copy_from_slice(&bty);
                 apply_blocks(&w_inv, &mut d.f);
                 for (v, w) in d.f.iter_mut().zip(&work_f) {
                     *v += w;
                 }
                 cone_rows(&d.f, mu, &mut d.s);
-                for k in 0..m {
-                    d.s[k] -= e_s[k];
-                    d.z[k] = (e_c[k] - z[k] * d.s[k]) / s[k];
+                for c in 0..nc {
+                    let (k1, k2) = (2 * c, 2 * c + 1);
+                    d.s[k1] -= e_s[k1];
+                    d.s[k2] -= e_s[k2];
+                    if z[k1] > s[k1] || z[k2] > s[k2] {
+                        // An active half-plane: dz from the dual row,
+                        // A^T dz = C^-1 df - B^T dy - e_d (A is 2 x 2 and
+                        // invertible per contact). The complementarity row,
+                        // dz = (e_c - Z ds) / S, multiplies the round-off of
+                        // ds by z / s, up to ~1e12 near the end: measured,
+                        // the dual residual then grew from 1e-5 to 1 over
+                        // the last iterations (a 3000-disk uniform bed, the
+                        // default 1e5-disk bed) and the solve stopped there.
+                        // In exact arithmetic both rows give the same dz.
+                        let sum = (d.f[k1] - bty[k1] - e_d[k1]) / mu;
+                        let diff = d.f[k2] / kappa - bty[k2] - e_d[k2];
+                        d.z[k1] = 0.5 * (sum - diff);
+                        d.z[k2] = 0.5 * (sum + diff);
+                    } else {
+                        for k in [k1, k2] {
+                            d.z[k] = (e_c[k] - z[k] * d.s[k]) / s[k];
+                        }
+                    }
                 }
             };
             let refine = merit < REFINE_BELOW;

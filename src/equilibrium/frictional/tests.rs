@@ -317,3 +317,36 @@ fn non_associated_gmres_solves_the_assembled_system() {
     let rel = relative_residual(&op, &classes, (mu, kappa), &mut |x| na.solve(x));
     assert!(rel <= 1e-8, "relative residual {rel:e}");
 }
+
+/// The interior point reaches its tolerance on a polydisperse bed where the
+/// cone multipliers' direction, taken from the complementarity rows, lost
+/// the dual residual near the end (uniform radii, 3000 disks, seed 2: it
+/// stalled at merit 4e-5 after 24 iterations and the bed ended at the ADMM
+/// iteration cap; now 1e-10 in 24, and the bed converges).
+#[test]
+fn the_interior_point_converges_on_a_polydisperse_bed() {
+    use super::{IPM_EPS, IPM_MAX_ITER, Solve, SolverKind, factor::Stiffness, ipm};
+    let settings = crate::pipeline::GenerateSettings {
+        seed: 2,
+        sizes: crate::sizes::SizeSettings {
+            dist: crate::sizes::DistKind::Uniform,
+            ..Default::default()
+        },
+        packing: crate::front::PackingSettings {
+            n: Some(3000),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
+    let solve = Solve::new(&bed, &settings.equilibrium, SolverKind::Admm);
+    let p = solve.linearise();
+    let mut stiff = Stiffness::new(&p.op).expect("pattern");
+    let sol = ipm::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("factorable");
+    assert!(
+        sol.merit <= IPM_EPS,
+        "merit {:e} after {} iterations",
+        sol.merit,
+        sol.iterations
+    );
+}
