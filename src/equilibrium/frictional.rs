@@ -847,6 +847,9 @@ impl<'a> Solve<'a> {
             "s": t0.elapsed().as_secs_f64(),
             "linear_residual": pol.residual,
         }));
+        if !pol.converged && self.at_round_off_floor(&pol) {
+            return Some(Step::Solved(pol));
+        }
         if !pol.converged && sol.merit <= INEXACT_MERIT && self.last_residual > INEXACT_ABOVE {
             // Far from the final geometry a step need not be exact: the next
             // re-linearisation corrects it, and the last steps are polished.
@@ -864,9 +867,6 @@ impl<'a> Solve<'a> {
                 settled: true,
                 residual: sol.merit,
             }));
-        }
-        if !pol.converged && self.at_round_off_floor(&pol) {
-            return Some(Step::Solved(pol));
         }
         if !pol.converged {
             // Degenerate contacts (on a cone's edge) can defeat the polish
