@@ -847,6 +847,10 @@ impl<'a> Solve<'a> {
             "s": t0.elapsed().as_secs_f64(),
             "linear_residual": pol.residual,
         }));
+        // Before the inexact step: a polish settled at its round-off floor
+        // has exact complementarity and least-norm increments, where the
+        // interior point's displacements (its balance multipliers) are
+        // arbitrary along rolling modes.
         if !pol.converged && self.at_round_off_floor(&pol) {
             return Some(Step::Solved(pol));
         }

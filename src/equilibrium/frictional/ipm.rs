@@ -133,7 +133,7 @@ pub(crate) fn solve(
     let mut work_f = vec![0.0; 2 * nc];
     let mut bt_y = vec![0.0; 2 * nc];
     let mut rhs = vec![0.0; nd];
-    let mut bty = vec![0.0; 2 * nc];
+    let mut bt_dy = vec![0.0; 2 * nc];
     let (mut aff, mut step, mut fix) = (
         Direction::new(nc, nd),
         Direction::new(nc, nd),
@@ -215,8 +215,9 @@ pub(crate) fn solve(
             //   A df - ds = e_s,                  Z ds + S dz = e_c,
             // reduced to (B W^-1 B^T) dy = e_p - B W^-1 q with
             // q = e_d + A^T S^-1 (e_c + Z e_s). Near the end W spans ~12
-            // decades and the reduction loses the dual residual; one step of
-            // iterative refinement on the full system restores it (below
+            // decades and the reduced solve loses accuracy in dy (the
+            // shifted, regularised factor); one step of iterative
+            // refinement on the full system restores it (below
             // REFINE_BELOW; above, the reduction's error is far below the step).
             let mut reduced = |e: [&[f64]; 4], d: &mut Direction| {
                 let [e_d, e_p, e_s, e_c] = e;
@@ -233,8 +234,8 @@ pub(crate) fn solve(
                 }
                 stiff.solve_in_place(&mut rhs);
                 d.y.copy_from_slice(&rhs);
-                p.op.apply_t(&d.y, &mut bty);
-                d.f.copy_from_slice(&bty);
+                p.op.apply_t(&d.y, &mut bt_dy);
+                d.f.copy_from_slice(&bt_dy);
                 apply_blocks(&w_inv, &mut d.f);
                 for (v, w) in d.f.iter_mut().zip(&work_f) {
                     *v += w;
@@ -254,8 +255,8 @@ pub(crate) fn solve(
                         // the last iterations (a 3000-disk uniform bed, the
                         // default 1e5-disk bed) and the solve stopped there.
                         // In exact arithmetic both rows give the same dz.
-                        let sum = (d.f[k1] - bty[k1] - e_d[k1]) / mu;
-                        let diff = d.f[k2] / kappa - bty[k2] - e_d[k2];
+                        let sum = (d.f[k1] - bt_dy[k1] - e_d[k1]) / mu;
+                        let diff = d.f[k2] / kappa - bt_dy[k2] - e_d[k2];
                         d.z[k1] = 0.5 * (sum - diff);
                         d.z[k2] = 0.5 * (sum + diff);
                     } else {
