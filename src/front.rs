@@ -129,6 +129,16 @@ const NONE: u32 = u32::MAX;
 
 /// Relative tolerance of every contact and overlap test: `TOL (ri + rj)`.
 pub const TOL: f64 = 1e-9;
+/// A disk on a disk and a side wall must lean on the wall: its centre
+/// nearer the wall than its disk support's centre by this fraction of its
+/// radius. With the two centres on one vertical (equal radii at the wall,
+/// common in bimodal beds) the wall carries nothing, and the support's
+/// elastic settlement into the wall tilts the disk away from it (~1e-8 rad
+/// measured, more under load). Leaning away, no forces hold it when mu < 1:
+/// the wall's friction must balance the torque of the support's friction,
+/// which must exceed the wall's push. These were the disks that fell in the
+/// bernoulli beds stage 2 could not settle. 1e-3 r leans by ~5e-4 rad.
+pub const WALL_LEAN: f64 = 1e-3;
 /// Longest walk along the front when looking for the overlapped front entity.
 const MAX_WALK: usize = 256;
 /// Steps of that walk tried before the grid is asked whether anything overlaps.
@@ -479,10 +489,17 @@ impl Front {
         let tol = TOL * r;
         let xl = Self::disk(c.left).map_or(f64::NEG_INFINITY, |i| self.xy[i][0]);
         let xr = Self::disk(c.right).map_or(f64::INFINITY, |j| self.xy[j][0]);
-        if c.x < xl - tol {
+        // Between two disks the boundary holds (a support right below); on
+        // a side wall the disk must lean on the wall ([`WALL_LEAN`]).
+        let (slack_l, slack_r) = match (c.left, c.right) {
+            (_, RIGHT) => (-WALL_LEAN * r, tol),
+            (LEFT, _) => (tol, -WALL_LEAN * r),
+            _ => (tol, tol),
+        };
+        if c.x < xl - slack_l {
             return Verdict::Roll(-1, true);
         }
-        if c.x > xr + tol {
+        if c.x > xr + slack_r {
             return Verdict::Roll(1, true);
         }
         if let (Some(i), Some(j)) = (Self::disk(c.left), Self::disk(c.right)) {
@@ -1078,6 +1095,14 @@ impl Packing {
                     "disk {k} is not held: x = {x} outside its supports [{xl}, {xr}]"
                 ));
             }
+            let lean = (WALL_LEAN - slack) * r;
+            if (b == Support::Wall(Wall::Right) && x < xl + lean)
+                || (a == Support::Wall(Wall::Left) && x > xr - lean)
+            {
+                return Err(format!(
+                    "disk {k} does not lean on its wall: x = {x}, its supports at [{xl}, {xr}]"
+                ));
+            }
             if let (Support::Disk(i), Support::Disk(j)) = (a, b)
                 && !self.valley[k]
             {
@@ -1152,6 +1177,41 @@ mod tests {
     use rand::{RngExt, SeedableRng, rngs::StdRng};
     use std::cmp::Reverse;
     use std::collections::BinaryHeap;
+
+    /// Wall corners: disks of radii `r0` and `r1` in the corners of a
+    /// container one unit wide, each followed by a disk of radius `r` on it
+    /// and the wall (left, then right). The verdict on each.
+    fn on_wall_columns(r0: f64, r: f64) -> [bool; 2] {
+        let mut f = Front::new(1.0, 0.2, 0.4, 30.0, 4);
+        let corners = [(LEFT, BOTTOM, r0), (BOTTOM, RIGHT, r0)];
+        let mut stable = [false; 2];
+        for (k, (a, b, rc)) in corners.into_iter().enumerate() {
+            let c = f.resolve(rc, a, b).expect("a corner");
+            let e = f.commit(&c, rc);
+            let (a, b) = if k == 0 { (LEFT, e) } else { (e, RIGHT) };
+            let c = f.resolve(r, a, b).expect("a place on the corner disk");
+            assert_eq!((c.left, c.right), (a, b));
+            stable[k] = matches!(f.verdict(&c, r), Verdict::Stable);
+        }
+        stable
+    }
+
+    /// Right above an equal disk at a side wall, a disk is not held (it
+    /// leans away from the wall once the one below settles into it); a
+    /// smaller one leans on the wall and is; a larger one overhangs.
+    #[test]
+    fn a_disk_stands_on_a_wall_column_only_leaning_on_the_wall() {
+        assert_eq!(on_wall_columns(0.1, 0.1), [false, false]);
+        assert_eq!(
+            on_wall_columns(0.1, 0.1 * (1.0 - 2.0 * WALL_LEAN)),
+            [true, true]
+        );
+        assert_eq!(
+            on_wall_columns(0.1, 0.1 * (1.0 - 0.5 * WALL_LEAN)),
+            [false, false]
+        );
+        assert_eq!(on_wall_columns(0.1, 0.11), [false, false]);
+    }
 
     /// The four-ary queue pops exactly the sequence a binary heap pops,
     /// repeated entries and every heap size included.

@@ -416,6 +416,54 @@ fn a_polish_at_its_round_off_floor_does_not_end_at_the_admm_cap() {
     assert!(report.violations.is_empty(), "{}", report.summary());
 }
 
+/// Two floor disks of radius `R` in the corners of a box `4R` wide and a
+/// disk of radius `r` on the left one, against the left wall.
+fn wall_column(mu: f64, r: f64) -> Bed {
+    let y = R + ((R + r).powi(2) - (r - R).powi(2)).sqrt();
+    bed(
+        4.0 * R,
+        material(mu),
+        &[
+            (
+                R,
+                R,
+                R,
+                [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)],
+            ),
+            (
+                3.0 * R,
+                R,
+                R,
+                [Support::Wall(Wall::Bottom), Support::Wall(Wall::Right)],
+            ),
+            (r, y, r, [Support::Wall(Wall::Left), Support::Disk(0)]),
+        ],
+    )
+}
+
+/// Stage 1's wall-lean rule (`front::WALL_LEAN`): a disk on a disk at a side
+/// wall whose centre is farther from the wall than the support's (a larger
+/// disk on a smaller one) cannot stand when mu < 1 (the wall's friction
+/// must balance the torque of the support's friction, which must exceed the
+/// wall's push); leaning on the wall it stands; with mu > 1 it stands either
+/// way.
+#[test]
+fn a_disk_on_a_wall_column_stands_leaning_on_the_wall_and_falls_leaning_away_below_mu_1() {
+    let lean = 1e-3 * R;
+    for solver in [SolverKind::Qp, SolverKind::Admm] {
+        for mu in [0.577, 0.95] {
+            let away = wall_column(mu, R + lean);
+            let eq = solve(&away, solver);
+            assert_eq!(eq.status, Status::Infeasible, "{:#}", eq.diagnostics);
+            assert_eq!(eq.diagnostics["falling_disks"], serde_json::json!([2]));
+        }
+        let on = wall_column(0.577, R - lean);
+        assert_sound(&on, &solve(&on, solver));
+        let rough = wall_column(1.2, R + lean);
+        assert_sound(&rough, &solve(&rough, solver));
+    }
+}
+
 /// A 1000-disk stage-1 bed with bimodal (bernoulli) radii.
 fn bernoulli_stage1_bed(seed: u64) -> Bed {
     stage1_bed_of(1000, seed, granpack::sizes::DistKind::Bernoulli)
@@ -423,23 +471,59 @@ fn bernoulli_stage1_bed(seed: u64) -> Bed {
 
 /// `infeasible` claims that the packing cannot stand, so it is reported only
 /// when the linearisation about the stage-1 geometry has no admissible
-/// forces. On this bimodal bed the first step is admissible but moves disks
-/// by ~1e-2 r, and the linearisation about the moved bed is infeasible: a
-/// failure to find the equilibrium, with the certificate kept aside.
+/// forces. Here a disk stands exactly above an equal one at the right wall
+/// (what stage 1 no longer builds, `front::WALL_LEAN`): admissible with its
+/// wall contact idle. A big corner disk pushes the lower one into the wall,
+/// which moves it by its overlap, so the upper one leans away from the wall
+/// in the moved bed and no forces hold it there: a failure to find the
+/// equilibrium, with the certificate kept aside.
 #[test]
 fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the_packing() {
-    let b = bernoulli_stage1_bed(128_728_123_335_686_875);
+    let big = 3.0 * R;
+    let width = 6.5 * R;
+    let (xb, yb) = (
+        width - R,
+        big + ((big + R).powi(2) - (width - R - big).powi(2)).sqrt(),
+    );
+    let b = bed(
+        width,
+        material(0.577),
+        &[
+            (
+                big,
+                big,
+                big,
+                [Support::Wall(Wall::Left), Support::Wall(Wall::Bottom)],
+            ),
+            (xb, yb, R, [Support::Disk(0), Support::Wall(Wall::Right)]),
+            (
+                xb,
+                yb + 2.0 * R,
+                R,
+                [Support::Disk(1), Support::Wall(Wall::Right)],
+            ),
+        ],
+    );
     let eq = solve(&b, SolverKind::Admm);
     let d = &eq.diagnostics;
-    // Its first linearisation has admissible forces (the first step solved).
-    assert_ne!(eq.status, Status::Infeasible, "{d:#}");
-    if d.get("late_certificate").is_some() {
-        assert_eq!(eq.status, Status::NumericalFailure, "{d:#}");
-        assert!(
-            d["outer_iterations"].as_u64().is_some_and(|k| k > 1),
-            "{d:#}"
-        );
-    }
+    assert_eq!(eq.status, Status::NumericalFailure, "{d:#}");
+    assert!(
+        d["outer_iterations"].as_u64().is_some_and(|k| k > 1),
+        "{d:#}"
+    );
+    assert_eq!(
+        d["late_certificate"]["falling_disks"],
+        serde_json::json!([2]),
+        "{d:#}"
+    );
+    // Leaning on the wall by 2e-3 of its radius, it stands.
+    let mut lean = b.clone();
+    let r = R * (1.0 - 2e-3);
+    lean.disks[2].r = r;
+    lean.disks[2].m = lean.material.mass.mass(r, lean.material.density);
+    lean.disks[2].x = width - r;
+    lean.disks[2].y = yb + ((R + r).powi(2) - (R - r).powi(2)).sqrt();
+    assert_sound(&lean, &solve(&lean, SolverKind::Admm));
 }
 
 /// On this bimodal bed one light disk (40 um) sits on a light disk at 39
