@@ -552,6 +552,27 @@ fn a_light_disk_that_cannot_stand_is_certified_on_a_bimodal_bed() {
     assert!(above, "one support is above the disk's centre: {on:?}");
 }
 
+/// On this 200-disk bimodal bed two light disks cannot stand on their
+/// stage-1 contacts and near pairs within 1e-3 of the smallest radius (a
+/// checked certificate), but can after slipping onto neighbours up to 2e-2
+/// of it away: the solve with the wider near pairs converges, passes
+/// `verify`, and keeps the first certificate in its diagnostics.
+#[test]
+fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_farther() {
+    let b = stage1_bed_of(200, 6, granpack::sizes::DistKind::Bernoulli);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_sound(&b, &eq);
+    let mut relaxed = eq.applied_to(&b, Model::Frictional);
+    relaxed.metrics = granpack::metrics::measure(&relaxed);
+    let report = granpack::verify::verify(&relaxed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+    let wide = &eq.diagnostics["wider_near_pairs"];
+    assert_eq!(wide["near_gap"], 2e-2, "{wide:#}");
+    let cert = &wide["certificate_at_near_gap"];
+    assert_eq!(cert["certificate_valid"], true, "{cert:#}");
+    assert_eq!(cert["falling_disks"], serde_json::json!([84, 156]), "{cert:#}");
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

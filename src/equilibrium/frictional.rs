@@ -127,6 +127,13 @@ use problem::{Polished, Problem};
 /// enter as potential contacts from the start; pairs that overlap later are
 /// added when found.
 const NEAR_GAP: f64 = 1e-3;
+/// Where the program with [`NEAR_GAP`] is certified infeasible, it is solved
+/// again with near pairs up to this gap: a disk that cannot stand on its
+/// stage-1 contacts may stand after a slip onto a neighbour a little
+/// farther away (measured on bimodal beds: a light disk 1.7e-2 of the
+/// smallest radius from the one that holds it). The first certificate is
+/// reported if that does not converge: it says more than a failure does.
+const WIDE_NEAR_GAP: f64 = 2e-2;
 /// Residual below which a re-linearisation step first tries the
 /// non-associated solve (far from convergence the classes still change and
 /// it rarely holds). Measured: from 1e-4 rather than 1e-6 a 3000-disk bed
@@ -208,16 +215,33 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     bed.validate()?;
     // The support-tree route first; the re-linearisation with near pairs
     // where it does not apply or does not converge.
-    Ok(match Solve::new(bed, settings, solver).run_tree() {
-        Ok(eq) => eq,
+    let eq = match Solve::new(bed, settings, solver, NEAR_GAP).run_tree() {
+        Ok(eq) => return Ok(eq),
         Err(why) => {
-            let mut eq = Solve::new(bed, settings, solver).run();
+            let mut eq = Solve::new(bed, settings, solver, NEAR_GAP).run();
             if let Some(obj) = eq.diagnostics.as_object_mut() {
                 obj.insert("support_tree_declined".into(), json!(why));
             }
             eq
         }
-    })
+    };
+    if eq.status != Status::Infeasible {
+        return Ok(eq);
+    }
+    let wide = Solve::new(bed, settings, solver, WIDE_NEAR_GAP).run();
+    let (mut kept, note) = if wide.status == Status::Converged {
+        let note = json!({ "near_gap": WIDE_NEAR_GAP, "certificate_at_near_gap": eq.diagnostics });
+        (wide, note)
+    } else {
+        (
+            eq,
+            json!({ "near_gap": WIDE_NEAR_GAP, "status": wide.status.name() }),
+        )
+    };
+    if let Some(obj) = kept.diagnostics.as_object_mut() {
+        obj.insert("wider_near_pairs".into(), note);
+    }
+    Ok(kept)
 }
 
 /// State of one solve.
@@ -264,7 +288,12 @@ enum Step {
 }
 
 impl<'a> Solve<'a> {
-    fn new(bed: &'a Bed, settings: &EquilibriumSettings, solver: SolverKind) -> Self {
+    fn new(
+        bed: &'a Bed,
+        settings: &EquilibriumSettings,
+        solver: SolverKind,
+        near_gap: f64,
+    ) -> Self {
         let n = bed.disks.len();
         let g = effective_g(bed);
         let weight = if n == 0 {
@@ -272,7 +301,7 @@ impl<'a> Solve<'a> {
         } else {
             bed.disks.iter().map(|d| d.m * g).sum::<f64>() / n as f64
         };
-        let links = network::links(bed, NEAR_GAP);
+        let links = network::links(bed, near_gap);
         let nl = links.len();
         Solve {
             bed,
