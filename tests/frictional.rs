@@ -83,6 +83,14 @@ fn assert_sound(b: &Bed, eq: &Equilibrium) {
     }
 }
 
+/// The relaxed bed, as written to a file, passes `verify`.
+fn assert_verifies(b: &Bed, eq: &Equilibrium) {
+    let mut relaxed = eq.applied_to(b, Model::Frictional);
+    relaxed.metrics = granpack::metrics::measure(&relaxed);
+    let report = granpack::verify::verify(&relaxed, &Default::default());
+    assert!(report.violations.is_empty(), "{}", report.summary());
+}
+
 /// `(sin a, cos a)` of the angle between the line of centres `i -> j` and the vertical.
 fn half_angle_frame(eq: &Equilibrium, i: usize, j: usize) -> (f64, f64) {
     let (p, q) = (eq.positions[i], eq.positions[j]);
@@ -302,10 +310,7 @@ fn routes_agree(n: usize, seed: u64) -> Equilibrium {
     let qp = solve(&b, SolverKind::Qp);
     for eq in [&admm, &qp] {
         assert_sound(&b, eq);
-        let mut relaxed = eq.applied_to(&b, Model::Frictional);
-        relaxed.metrics = granpack::metrics::measure(&relaxed);
-        let report = granpack::verify::verify(&relaxed, &Default::default());
-        assert!(report.violations.is_empty(), "{}", report.summary());
+        assert_verifies(&b, eq);
     }
     assert!(
         close(admm.energy, qp.energy, 1e-6),
@@ -371,10 +376,7 @@ fn converges_by_re_linearisation_without_admm(n: usize, seed: u64) -> Equilibriu
         steps.iter().all(|e| e.get("admm_iterations").is_none()),
         "{d:#}"
     );
-    let mut relaxed = eq.applied_to(&b, Model::Frictional);
-    relaxed.metrics = granpack::metrics::measure(&relaxed);
-    let report = granpack::verify::verify(&relaxed, &Default::default());
-    assert!(report.violations.is_empty(), "{}", report.summary());
+    assert_verifies(&b, &eq);
     eq
 }
 
@@ -410,10 +412,7 @@ fn a_polish_at_its_round_off_floor_does_not_end_at_the_admm_cap() {
     let b = stage1_bed_of(2000, 1, granpack::sizes::DistKind::Exponential);
     let eq = solve(&b, SolverKind::Admm);
     assert_sound(&b, &eq);
-    let mut relaxed = eq.applied_to(&b, Model::Frictional);
-    relaxed.metrics = granpack::metrics::measure(&relaxed);
-    let report = granpack::verify::verify(&relaxed, &Default::default());
-    assert!(report.violations.is_empty(), "{}", report.summary());
+    assert_verifies(&b, &eq);
 }
 
 /// Two floor disks of radius `R` in the corners of a box `4R` wide and a
@@ -562,15 +561,16 @@ fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_fa
     let b = stage1_bed_of(200, 6, granpack::sizes::DistKind::Bernoulli);
     let eq = solve(&b, SolverKind::Admm);
     assert_sound(&b, &eq);
-    let mut relaxed = eq.applied_to(&b, Model::Frictional);
-    relaxed.metrics = granpack::metrics::measure(&relaxed);
-    let report = granpack::verify::verify(&relaxed, &Default::default());
-    assert!(report.violations.is_empty(), "{}", report.summary());
+    assert_verifies(&b, &eq);
     let wide = &eq.diagnostics["wider_near_pairs"];
     assert_eq!(wide["near_gap"], 2e-2, "{wide:#}");
     let cert = &wide["certificate_at_near_gap"];
     assert_eq!(cert["certificate_valid"], true, "{cert:#}");
-    assert_eq!(cert["falling_disks"], serde_json::json!([84, 156]), "{cert:#}");
+    assert_eq!(
+        cert["falling_disks"],
+        serde_json::json!([84, 156]),
+        "{cert:#}"
+    );
 }
 
 #[test]

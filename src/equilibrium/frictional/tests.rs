@@ -339,7 +339,12 @@ fn the_interior_point_converges_on_a_polydisperse_bed() {
         ..Default::default()
     };
     let bed = crate::pipeline::stage1(&settings).expect("stage 1 packs");
-    let solve = Solve::new(&bed, &settings.equilibrium, SolverKind::Admm);
+    let solve = Solve::new(
+        &bed,
+        &settings.equilibrium,
+        SolverKind::Admm,
+        super::NEAR_GAP,
+    );
     let p = solve.linearise();
     let mut stiff = Stiffness::new(&p.op).expect("pattern");
     let sol = ipm::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("factorable");
