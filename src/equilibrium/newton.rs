@@ -279,6 +279,8 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
     // its own shift, the rest of the bed keeps its Newton step.
     let mut lambda = vec![lambda_min; n / 2];
     let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    // Consecutive steps whose Newton direction did not descend.
+    let mut non_descent_run = 0usize;
     for it in 0..=s.max_iter {
         if max_move(&u) > 1e-4 * rmin {
             e.fold(&mut u);
@@ -311,6 +313,9 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
         let mut last_sig = None;
         let mut predicted = 0;
         let mut closing = vec![0.0; n];
+        // The last direction of the prediction rounds that descends (the
+        // first round, without predicted springs, always does).
+        let mut last_descent: Option<Vec<f64>> = None;
         'shift: for _ in 0..40 {
             for exact in [true, false] {
                 let (mut trip, sig) =
@@ -326,6 +331,9 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
                         out.gauss_newton_steps += 1;
                     }
                     let mv = max_move(&rhs);
+                    if dot(&g, &rhs) < 0.0 {
+                        last_descent = Some(rhs.clone());
+                    }
                     d = rhs;
                     solved = true;
                     if mv > s.step_cap {
@@ -361,10 +369,22 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
         let mut have_factor = fac.factored;
         let mut slope = dot(&g, &d);
         if slope >= 0.0 || slope.is_nan() {
-            // Not a descent direction (round-off at a zero mode): steepest descent.
-            d = g.iter().map(|v| -v / e.k).collect();
+            // Not a descent direction: round-off at a zero mode, or the
+            // gradient of predicted springs outweighing the true one. Once,
+            // steepest descent; when it recurs, the prediction is cycling and
+            // steepest descent (steps of |g| / k) would crawl for the rest of
+            // the iterations (measured: 4e-10 r per step at a residual of
+            // 2e-2 m g, a 1000-disk bed), so the last descending prediction
+            // round is taken instead.
+            non_descent_run += 1;
+            match last_descent.take() {
+                Some(v) if non_descent_run > 2 => d = v,
+                _ => d = g.iter().map(|v| -v / e.k).collect(),
+            }
             slope = dot(&g, &d);
             have_factor = false;
+        } else {
+            non_descent_run = 0;
         }
         let mv = max_move(&d);
         // `d = -scale A^{-1} g`.
