@@ -382,11 +382,9 @@ fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_sixty_disk_stage1_bed() {
     solvers_return_to_one_minimum(60, 3);
 }
 
-/// Fails as of this commit, so ignored: from the perturbed start, Newton
-/// leaves the basin (measured 3e-2 r, to another minimum) where qp and
-/// lbfgs return; its free-disk steps along soft modes are too long.
+/// Newton left this basin (3e-2 r, to another minimum) while its line
+/// search still took steps that raised the energy beyond round-off.
 #[test]
-#[ignore]
 fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_120_disk_stage1_bed() {
     solvers_return_to_one_minimum(120, 2);
 }

@@ -391,9 +391,17 @@ impl Energy {
     /// `U(u + du) - U(u)`, term by term in difference form, so it keeps its
     /// relative accuracy when the change is far below the round-off of `U`.
     pub fn delta(&self, u: &[f64], du: &[f64]) -> f64 {
+        self.delta_and_roundoff(u, du).0
+    }
+
+    /// [`Energy::delta`] and a bound on its round-off: every term is exact to
+    /// a few ulps of itself, so the sum carries at most ~eps times the sum of
+    /// the terms' magnitudes (a change below that has no sign).
+    pub fn delta_and_roundoff(&self, u: &[f64], du: &[f64]) -> (f64, f64) {
         let trial: Vec<f64> = u.iter().zip(du).map(|(a, b)| a + b).collect();
         self.ensure_list(&[u, &trial]);
         let mut e = 0.0;
+        let mut size = 0.0;
         self.for_each_pair(|i, j, _, two| {
             let (d0, l0, o0) = self.pair_geometry(u, i, j);
             let dd = [du[2 * j] - du[2 * i], du[2 * j + 1] - du[2 * i + 1]];
@@ -405,7 +413,7 @@ impl Energy {
             let o1 = o0 - dl;
             let on0 = two || o0 > 0.0;
             let on1 = two || o1 > 0.0;
-            e += 0.5
+            let term = 0.5
                 * self.k
                 * match (on0, on1) {
                     (true, true) => -dl * (o0 + o1),
@@ -413,6 +421,8 @@ impl Energy {
                     (false, true) => o1 * o1,
                     (false, false) => 0.0,
                 };
+            e += term;
+            size += term.abs();
         });
         for i in 0..self.n() {
             for w in Wall::ALL {
@@ -421,7 +431,7 @@ impl Energy {
                 let dov = dir[0] * du[2 * i] + dir[1] * du[2 * i + 1];
                 let o1 = o0 + dov;
                 let (on0, on1) = (two || o0 > 0.0, two || o1 > 0.0);
-                e += 0.5
+                let term = 0.5
                     * self.k
                     * match (on0, on1) {
                         (true, true) => dov * (o0 + o1),
@@ -429,10 +439,14 @@ impl Energy {
                         (false, true) => o1 * o1,
                         (false, false) => 0.0,
                     };
+                e += term;
+                size += term.abs();
             }
-            e += self.m[i] * self.g * du[2 * i + 1];
+            let term = self.m[i] * self.g * du[2 * i + 1];
+            e += term;
+            size += term.abs();
         }
-        e
+        (e, 8.0 * f64::EPSILON * size)
     }
 
     /// Gradient `dU/du` at `u` (N): minus the net force on every disk.

@@ -398,6 +398,10 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
         // optimum that change is below round-off even in difference form, so a
         // step that also shrinks the slope and the residual is taken as well
         // (the directional derivative, not the energy alone, decides there).
+        // Only there: a step that raises the energy by more than round-off
+        // can carry a disk over a barrier into another minimum (measured: a
+        // squeezed disk thrown 0.1 r off both its supports from a start
+        // 1e-3 r from the minimum, with the max residual still falling).
         let res0 = out.residual;
         let mut t = 1.0;
         let mut accepted = false;
@@ -411,12 +415,13 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
                     .for_each(|(x, (a, b))| *x = t * a + t * t * b),
                 None => du.iter_mut().zip(&d).for_each(|(x, a)| *x = t * a),
             }
-            let de = e.delta(&u, &du);
+            let (de, de_roundoff) = e.delta_and_roundoff(&u, &du);
             let trial: Vec<f64> = u.iter().zip(&du).map(|(a, b)| a + b).collect();
             e.gradient(&trial, &mut g1);
             let slope1 = dot(&g1, &d);
             let armijo = de <= 1e-4 * t * slope;
-            let flat = slope1.abs() <= 0.5 * slope.abs() && e.residual(&g1) < res0;
+            let flat =
+                de <= de_roundoff && slope1.abs() <= 0.5 * slope.abs() && e.residual(&g1) < res0;
             if armijo || flat {
                 if t == 1.0 {
                     lambda
