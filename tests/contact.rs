@@ -293,9 +293,9 @@ fn jitter(seed: u64) -> impl FnMut() -> f64 {
     }
 }
 
-/// Positions to 1e-9 of the smaller radius, the same contact sets, forces to
-/// 1e-7 relative (of the larger of the two, or of the mean weight for a
-/// contact that carries almost nothing).
+/// Positions to 1e-9 of the smaller radius, the same loaded contacts, forces
+/// to 1e-7 relative (of the larger of the two, or of 1e-3 of the mean weight
+/// for a contact that carries almost nothing).
 fn assert_same_minimum(b: &Bed, a: &Equilibrium, c: &Equilibrium, what: &str) {
     let w = b.disks.iter().map(|d| d.m).sum::<f64>() / b.disks.len() as f64 * 9.8;
     let mut side = vec![false; b.disks.len()];
@@ -320,19 +320,32 @@ fn assert_same_minimum(b: &Bed, a: &Equilibrium, c: &Equilibrium, what: &str) {
     );
     eprintln!("{what}: heights agree to {worst_y:.2e} r, sideways to {worst_x:.2e} r");
     let force_close = |f: f64, g: f64| (f - g).abs() <= 1e-7 * f.abs().max(g.abs()).max(1e-3 * w);
-    assert_eq!(a.contacts.len(), c.contacts.len(), "{what}: contact count");
-    for (x, y) in a.contacts.iter().zip(&c.contacts) {
-        assert_eq!((x.i, x.j), (y.i, y.j), "{what}");
-        assert!(force_close(x.force, y.force), "{what}: {x:?} vs {y:?}");
-    }
-    assert_eq!(
-        a.wall_contacts.len(),
-        c.wall_contacts.len(),
-        "{what}: wall contacts"
-    );
-    for (x, y) in a.wall_contacts.iter().zip(&c.wall_contacts) {
-        assert_eq!((x.i, x.wall), (y.i, y.wall), "{what}");
-        assert!(force_close(x.force, y.force), "{what}: {x:?} vs {y:?}");
+    // Contacts are compared where they carry force: one at zero force (an
+    // overlap of round-off, 1e-68 m measured) is the same minimum touched
+    // or not. The floor is the force criterion's own absolute tolerance, so
+    // every contact it could tell apart is matched, from either side.
+    let floor = 1e-7 * 1e-3 * w;
+    let pair_force = |eq: &Equilibrium, i: usize, j: usize| {
+        eq.contacts
+            .iter()
+            .find(|x| (x.i, x.j) == (i, j))
+            .map_or(0.0, |x| x.force)
+    };
+    let wall_force = |eq: &Equilibrium, i: usize, wall: Wall| {
+        eq.wall_contacts
+            .iter()
+            .find(|x| (x.i, x.wall) == (i, wall))
+            .map_or(0.0, |x| x.force)
+    };
+    for (p, q) in [(a, c), (c, a)] {
+        for x in p.contacts.iter().filter(|x| x.force > floor) {
+            let f = pair_force(q, x.i, x.j);
+            assert!(force_close(x.force, f), "{what}: {x:?} vs {f}");
+        }
+        for x in p.wall_contacts.iter().filter(|x| x.force > floor) {
+            let f = wall_force(q, x.i, x.wall);
+            assert!(force_close(x.force, f), "{what}: {x:?} vs {f}");
+        }
     }
 }
 
@@ -383,7 +396,9 @@ fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_sixty_disk_stage1_bed() {
 }
 
 /// Newton left this basin (3e-2 r, to another minimum) while its line
-/// search still took steps that raised the energy beyond round-off.
+/// search still took steps that raised the energy beyond round-off (15 %
+/// of the predicted decrease, throwing a squeezed disk 0.1 r off both its
+/// supports).
 #[test]
 fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_120_disk_stage1_bed() {
     solvers_return_to_one_minimum(120, 2);
