@@ -163,6 +163,27 @@ fn print_summary(bed: &granpack::Bed) {
         } else if let Some(why) = d.and_then(|d| d.get("failure")).and_then(|v| v.as_str()) {
             println!("why: {why}");
         }
+        // Where a failed frictional solve left the bed: the disks to look at.
+        let disks = |key: &str, value: &str, unit: &str| -> Option<String> {
+            let listed = d?.get(key)?.as_array()?;
+            let shown: Vec<String> = listed
+                .iter()
+                .filter_map(|e| {
+                    Some(format!(
+                        "{} ({:.1e}{unit})",
+                        e["disk"].as_u64()?,
+                        e[value].as_f64()?
+                    ))
+                })
+                .collect();
+            Some(shown.join(", "))
+        };
+        if let (Some(worst), Some(moved)) = (
+            disks("worst_balanced", "residual", " m g"),
+            disks("largest_moves", "move_over_r", " r"),
+        ) {
+            println!("worst balanced: {worst}; largest moves: {moved}");
+        }
     }
 }
 

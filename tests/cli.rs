@@ -170,6 +170,48 @@ fn a_failing_run_leaves_an_earlier_result_untouched() {
     assert_eq!(names.len(), 1, "{names:?}");
 }
 
+/// A frictional bed stopped before it converged names the disks to look at:
+/// the worst balanced and the farthest moved. On this bed after one
+/// re-linearisation both are led by disk 433, a light disk in a nearly
+/// straight chain of sticking contacts (README, "What unravels exponential
+/// 2000 seed 2").
+#[test]
+fn a_bed_stopped_before_equilibrium_names_its_worst_disks() {
+    let dir = tempdir("worst-disks");
+    let o = granpack(
+        &dir,
+        &[
+            "generate",
+            "--dist",
+            "exponential",
+            "--n",
+            "2000",
+            "--seed",
+            "2",
+            "--max-iter",
+            "1",
+            "--no-timing",
+            "--out",
+            "b.json",
+        ],
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(3), "{out}");
+    assert!(
+        out.contains("worst balanced: 433 (") && out.contains("largest moves: 433 ("),
+        "{out}"
+    );
+    let bed = granpack::io::read_bed(&dir.join("b.json")).unwrap();
+    assert_eq!(bed.metrics.status.as_deref(), Some("max-iterations"));
+    let d = bed.metrics.diagnostics.as_ref().expect("diagnostics");
+    let worst = d["worst_balanced"].as_array().expect("listed");
+    assert_eq!(worst.len(), 5);
+    // The solver's own account agrees with the residual measured from the file.
+    let top = worst[0]["residual"].as_f64().unwrap();
+    let max = bed.metrics.max_residual.unwrap();
+    assert!((top - max).abs() <= 1e-9 * max, "{top} vs {max}");
+}
+
 /// A bed that cannot stand says so on the terminal, naming the disks that
 /// fall (here one light disk of a bimodal bed, tucked under a heavy disk's
 /// overhang on a single support 39 deg off vertical), and exits 3 with the

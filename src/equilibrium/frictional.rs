@@ -127,6 +127,9 @@ use problem::{Polished, Problem};
 /// enter as potential contacts from the start; pairs that overlap later are
 /// added when found.
 const NEAR_GAP: f64 = 1e-3;
+/// Disks listed in `worst_balanced` and `largest_moves` of a bed that did
+/// not converge.
+const WORST_LISTED: usize = 5;
 /// Where the program with [`NEAR_GAP`] is certified infeasible, it is solved
 /// again with near pairs up to this gap: a disk that cannot stand on its
 /// stage-1 contacts may stand after a slip onto a neighbour a little
@@ -491,6 +494,24 @@ impl<'a> Solve<'a> {
             for (k, v) in more {
                 obj.insert(k.clone(), v.clone());
             }
+        }
+        if !matches!(status, Status::Converged | Status::Infeasible) && n > 0 {
+            // Where a failed solve left the bed out of balance, for the user
+            // to look at (a chain of light disks that ran away, a wedge).
+            let eq = self.assemble(status, 0.0, json!({}));
+            let res = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional));
+            let moved = |k: usize| self.u[k][0].hypot(self.u[k][1]) / self.bed.disks[k].r;
+            let top = |key: &dyn Fn(usize) -> f64| {
+                let mut order: Vec<usize> = (0..n).collect();
+                order.sort_by(|&a, &b| key(b).total_cmp(&key(a)));
+                order
+                    .iter()
+                    .take(WORST_LISTED)
+                    .map(|&k| json!({ "disk": k, "residual": res.of(k), "move_over_r": moved(k) }))
+                    .collect::<Vec<_>>()
+            };
+            diag["worst_balanced"] = json!(top(&|k| res.of(k)));
+            diag["largest_moves"] = json!(top(&moved));
         }
         if status == Status::Infeasible {
             // No forces stand: report the stage-1 configuration, unloaded.
