@@ -404,6 +404,17 @@ fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_120_disk_stage1_bed() {
     solvers_return_to_one_minimum(120, 2);
 }
 
+/// The stage-1 settle that stalled under the round-off acceptance alone
+/// (2000-iteration cap, residual 18 m g): flat steps that move no disk by
+/// more than 1e-3 of the smallest radius carry it to the minimum (1095
+/// Newton iterations, ~23 s).
+#[test]
+fn newton_settles_the_1000_disk_stage1_bed_of_seed_5() {
+    let b = stage1_bed(1000, 5);
+    let eq = relax(&b, Model::Contact, SolverKind::Newton);
+    assert_verifies(&b, &eq, Model::Contact);
+}
+
 /// How often cold starts (all solvers from the stage-1 positions) land in
 /// the same minimum, for the README:
 /// `GRANPACK_N=100 GRANPACK_SEEDS=10 cargo test --release --test contact cold_starts -- --ignored --nocapture`

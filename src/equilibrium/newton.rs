@@ -239,6 +239,13 @@ const LAMBDA_DOWN: f64 = 0.1;
 /// Active-set predictions allowed per Newton step.
 const PREDICTIONS_PER_STEP: usize = 3;
 
+/// Largest disk move, relative to the smallest radius, of a step the line
+/// search may take on a shrinking slope and residual although its energy
+/// change exceeds the round-off bound: far too small to carry a disk over a
+/// barrier (the failure the bound guards against threw one 0.1 r), and on
+/// stiff beds the energy difference of such steps is round-off all the same.
+const FLAT_MOVE: f64 = 1e-3;
+
 /// Minimises the contact energy `e` from `u0` with damped, regularised
 /// Newton steps, one shift per disk.
 ///
@@ -420,8 +427,9 @@ pub fn minimise_contact(e: &Energy, u0: Vec<f64>, s: &NewtonSettings) -> NewtonO
             e.gradient(&trial, &mut g1);
             let slope1 = dot(&g1, &d);
             let armijo = de <= 1e-4 * t * slope;
-            let flat =
-                de <= de_roundoff && slope1.abs() <= 0.5 * slope.abs() && e.residual(&g1) < res0;
+            let flat = (de <= de_roundoff || max_move(&du) <= FLAT_MOVE * rmin)
+                && slope1.abs() <= 0.5 * slope.abs()
+                && e.residual(&g1) < res0;
             if armijo || flat {
                 if t == 1.0 {
                     lambda
