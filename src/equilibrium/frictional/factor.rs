@@ -6,14 +6,14 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
+    CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky,
 };
 use faer::sparse::linalg::{SupernodalThreshold, amd};
-use faer::sparse::{Pair, SparseColMatRef, SymbolicSparseColMat};
-use faer::{Conj, MatMut, Par, Side};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
+use faer::{Par, Side};
 
-use super::network::Operator;
+use super::network::{Operator, WALL};
 
 /// How a contact takes part in the reduced system.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -70,16 +70,21 @@ pub(crate) struct Stiffness {
     position: Vec<usize>,
     /// Lower triangle of the permuted matrix.
     pattern: SymbolicSparseColMat<usize>,
-    /// Where each assembled entry (in [`lower_pattern_pairs`] order) goes in
-    /// the pattern's values.
+    /// Where each assembled entry (the diagonal, then the contacts' dof
+    /// pairs in assembly order) goes in the pattern's values.
     scatter: Vec<usize>,
     symbolic: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     factor_mem: MemBuffer,
-    solve_mem: MemBuffer,
+    /// The factor's supernodes, for the triangular solves.
+    supernodes: Vec<Supernode>,
+    /// Gathered off-diagonal entries of the right-hand side, per supernode.
+    gathered: Vec<f64>,
     values: Vec<f64>,
     /// Diagonal added in the last assembly, per dof (original order).
     shift: Vec<f64>,
+    /// The assembled diagonal before the shift (reused storage).
+    diag: Vec<f64>,
     /// Right-hand side in permuted order.
     work: Vec<f64>,
     par: Par,
@@ -94,9 +99,14 @@ pub(crate) struct Stiffness {
 impl Stiffness {
     /// Analyses the pattern of `op` (every contact, whatever its class, plus
     /// the diagonal, so classes can change without a new analysis).
+    ///
+    /// The fill-reducing order is computed on the disk graph and each disk's
+    /// three dofs kept together (their 3 x 3 blocks are dense), and the
+    /// permuted patterns are built block by block: measured at 1e3 disks,
+    /// 7.4 ms with AMD on the scalar pattern and faer's triplet sorts.
     pub fn new(op: &Operator) -> Result<Self, String> {
-        let n = 3 * op.n_disks;
-        let pairs = lower_pattern_pairs(op);
+        let nb = op.n_disks;
+        let n = 3 * nb;
         let symbolic_params = CholeskySymbolicParams {
             // faer's flop heuristic picks the simplicial variant below
             // ~1e4 disks, where it spends ~half of a 1e3-disk solve;
@@ -104,49 +114,85 @@ impl Stiffness {
             supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
             ..Default::default()
         };
-        // The fill-reducing order (approximate minimum degree) of the
-        // original pattern: `position[dof]` is the dof's place in it.
-        let position = {
-            let (pattern, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs)
-                .map_err(|e| format!("stiffness pattern: {e:?}"))?;
-            let (mut fwd, mut inv) = (vec![0usize; n], vec![0usize; n]);
-            let mut mem = MemBuffer::new(amd::order_scratch::<usize>(n, pattern.row_idx().len()));
-            amd::order(
-                &mut fwd,
-                &mut inv,
-                pattern.as_ref(),
-                amd::Control::default(),
-                MemStack::new(&mut mem),
-            )
-            .map_err(|e| format!("fill-reducing order: {e:?}"))?;
-            inv
+        // Approximate minimum degree on the disk graph: `block[disk]` is
+        // the disk's place in it.
+        let (adj_ptr, adj) = disk_graph(op);
+        let block = {
+            let (mut fwd, mut inv) = (vec![0usize; nb], vec![0usize; nb]);
+            if nb > 0 {
+                let graph =
+                    SymbolicSparseColMat::new_checked(nb, nb, adj_ptr.clone(), None, adj.clone());
+                let mut mem = MemBuffer::new(amd::order_scratch::<usize>(nb, adj.len()));
+                amd::order(
+                    &mut fwd,
+                    &mut inv,
+                    graph.as_ref(),
+                    amd::Control::default(),
+                    MemStack::new(&mut mem),
+                )
+                .map_err(|e| format!("fill-reducing order: {e:?}"))?;
+            }
+            (fwd, inv)
         };
-        let permuted: Vec<Pair<usize, usize>> = pairs
-            .iter()
-            .map(|p| {
-                let (a, b) = (position[p.row], position[p.col]);
-                Pair::new(a.max(b), a.min(b))
-            })
-            .collect();
-        let (pattern, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &permuted)
-            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
-        let (col_ptr, row_idx) = (pattern.col_ptr(), pattern.row_idx());
-        let scatter = permuted
-            .iter()
-            .map(|p| {
-                let rows = &row_idx[col_ptr[p.col]..col_ptr[p.col + 1]];
-                col_ptr[p.col]
-                    + rows
-                        .binary_search(&p.row)
-                        .expect("entry in its own pattern")
-            })
-            .collect();
+        let (block_fwd, block_inv) = block;
+        let position: Vec<usize> = (0..n).map(|d| 3 * block_inv[d / 3] + d % 3).collect();
+        // Neighbours of each permuted block, in permuted numbering, sorted.
+        let mut nbr_ptr = vec![0usize; nb + 1];
+        let mut nbr = Vec::with_capacity(adj.len());
+        for (b, &disk) in block_fwd.iter().enumerate() {
+            let start = nbr.len();
+            nbr.extend(
+                adj[adj_ptr[disk]..adj_ptr[disk + 1]]
+                    .iter()
+                    .map(|&k| block_inv[k]),
+            );
+            nbr[start..].sort_unstable();
+            nbr_ptr[b + 1] = nbr.len();
+        }
+        // Lower triangle (column 3B+q: rows 3B+q..3B+2, then the blocks
+        // below) and upper triangle (the blocks above, then 3B..=3B+q).
+        let (mut lo_ptr, mut lo_idx) = (Vec::with_capacity(n + 1), Vec::new());
+        let (mut up_ptr, mut up_idx) = (Vec::with_capacity(n + 1), Vec::new());
+        lo_ptr.push(0);
+        up_ptr.push(0);
+        for b in 0..nb {
+            let around = &nbr[nbr_ptr[b]..nbr_ptr[b + 1]];
+            let split = around.partition_point(|&k| k < b);
+            for q in 0..3 {
+                lo_idx.extend(3 * b + q..3 * b + 3);
+                for &k in &around[split..] {
+                    lo_idx.extend(3 * k..3 * k + 3);
+                }
+                lo_ptr.push(lo_idx.len());
+                for &k in &around[..split] {
+                    up_idx.extend(3 * k..3 * k + 3);
+                }
+                up_idx.extend(3 * b..=3 * b + q);
+                up_ptr.push(up_idx.len());
+            }
+        }
+        // Where each assembled entry goes: the diagonal first (each lower
+        // column starts at it), then every contact's local pairs `b <= a`
+        // in the order `factor_blocks` adds them.
+        let mut scatter: Vec<usize> = position.iter().map(|&p| lo_ptr[p]).collect();
+        for c in 0..op.n_contacts() {
+            let (m, dof, _, _) = op.local(c);
+            for a in 0..m {
+                for b in 0..=a {
+                    let (pa, pb) = (position[dof[a]], position[dof[b]]);
+                    let (row, col) = (pa.max(pb), pa.min(pb));
+                    let rows = &lo_idx[lo_ptr[col]..lo_ptr[col + 1]];
+                    scatter.push(
+                        lo_ptr[col] + rows.binary_search(&row).expect("entry in its own pattern"),
+                    );
+                }
+            }
+        }
+        let nnz = lo_idx.len();
+        let pattern = SymbolicSparseColMat::new_checked(n, n, lo_ptr, None, lo_idx);
         // With the identity order faer's analysis reads the upper triangle
         // whatever side it is told (the numeric factorisation takes the lower).
-        let upper: Vec<Pair<usize, usize>> =
-            permuted.iter().map(|p| Pair::new(p.col, p.row)).collect();
-        let (upper, _) = SymbolicSparseColMat::try_new_from_indices(n, n, &upper)
-            .map_err(|e| format!("stiffness pattern: {e:?}"))?;
+        let upper = SymbolicSparseColMat::new_checked(n, n, up_ptr, None, up_idx);
         let symbolic = factorize_symbolic_cholesky(
             upper.as_ref(),
             Side::Upper,
@@ -163,18 +209,38 @@ impl Stiffness {
         };
         let factor_mem =
             MemBuffer::new(symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
-        let solve_mem = MemBuffer::new(symbolic.solve_in_place_scratch::<f64>(1, par));
+        let supernodes = match symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(sym) => (0..sym.n_supernodes())
+                .map(|k| {
+                    let sn = sym.supernode(k);
+                    let ncols = sym.supernode_end()[k] - sym.supernode_begin()[k];
+                    Supernode {
+                        start: sn.start(),
+                        ncols,
+                        below: sn.pattern().len(),
+                        rows: sym.col_ptr_for_row_idx()[k],
+                        values: sym.col_ptr_for_val()[k],
+                    }
+                })
+                .collect::<Vec<_>>(),
+            SymbolicCholeskyRaw::Simplicial(_) => {
+                return Err("symbolic factorisation: not supernodal".into());
+            }
+        };
+        let gathered = vec![0.0; supernodes.iter().map(|s| s.below).max().unwrap_or(0)];
         Ok(Stiffness {
             n,
             position,
             l_values: vec![0.0; symbolic.len_val()],
-            values: vec![0.0; row_idx.len()],
+            values: vec![0.0; nnz],
             pattern,
             scatter,
             symbolic,
             factor_mem,
-            solve_mem,
+            supernodes,
+            gathered,
             shift: vec![0.0; n],
+            diag: vec![0.0; n],
             work: vec![0.0; n],
             par,
             factorisations: 0,
@@ -193,6 +259,45 @@ impl Stiffness {
         self.l_values.len()
     }
 
+    /// Flops of the numeric factorisation (multiply-adds, supernodal) and
+    /// the number of supernode updates.
+    #[cfg(test)]
+    pub fn flops(&self) -> (f64, usize) {
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            return (0.0, 0);
+        };
+        let mut fl = 0.0;
+        let mut owner = vec![0usize; self.n];
+        for (k, sn) in self.supernodes.iter().enumerate() {
+            for c in sn.start..sn.start + sn.ncols {
+                owner[c] = k;
+            }
+        }
+        let mut pairs = 0;
+        for sn in &self.supernodes {
+            let (c, p) = (sn.ncols as f64, sn.below as f64);
+            fl += c * c * c / 3.0 + c * c * p + c * p * (p + 1.0) / 2.0;
+            let rows = &sym.row_idx()[sn.rows..sn.rows + sn.below];
+            let mut last = usize::MAX;
+            for &r in rows {
+                if owner[r] != last {
+                    last = owner[r];
+                    pairs += 1;
+                }
+            }
+        }
+        (fl, pairs)
+    }
+
+    /// Supernodes of the factor (0 if simplicial).
+    #[cfg(test)]
+    pub fn supernodes(&self) -> usize {
+        match self.symbolic.raw() {
+            SymbolicCholeskyRaw::Supernodal(s) => s.n_supernodes(),
+            _ => 0,
+        }
+    }
+
     /// Assembles `sum_c [b_n b_t] M_c [b_n b_t]^T + shift I` for symmetric
     /// 2 x 2 contact blocks `M_c = [[m_nn, m_nt], [m_nt, m_tt]]` (given as
     /// `[m_nn, m_nt, m_tt]`) and factors it.
@@ -202,29 +307,37 @@ impl Stiffness {
         blocks: &[[f64; 3]],
         rel_shift: f64,
     ) -> Result<(), String> {
-        let n = self.n;
         self.values.iter_mut().for_each(|v| *v = 0.0);
-        let mut diag = vec![0.0; n];
+        let mut diag = std::mem::take(&mut self.diag);
+        diag.iter_mut().for_each(|v| *v = 0.0);
         // The diagonal's entries come first in the scatter order (the shift).
-        let mut k = n;
+        let mut k = self.n;
         for (c, m_c) in blocks.iter().enumerate() {
             let (m, dof, bn, bt) = op.local(c);
+            let len = m * (m + 1) / 2;
+            let scatter = &self.scatter[k..k + len];
+            k += len;
+            if *m_c == [0.0; 3] {
+                continue;
+            }
+            let mut e = 0;
             for a in 0..m {
-                for b in 0..m {
-                    if dof[a] >= dof[b] {
-                        let v = m_c[0] * bn[a] * bn[b]
-                            + m_c[1] * (bn[a] * bt[b] + bt[a] * bn[b])
-                            + m_c[2] * bt[a] * bt[b];
-                        self.values[self.scatter[k]] += v;
-                        k += 1;
-                        if a == b {
-                            diag[dof[a]] += v;
-                        }
+                // Row a of [b_n b_t] M: entry (a, b) is its product with (b_n, b_t)_b.
+                let ua = m_c[0] * bn[a] + m_c[1] * bt[a];
+                let wa = m_c[1] * bn[a] + m_c[2] * bt[a];
+                for b in 0..=a {
+                    let v = ua * bn[b] + wa * bt[b];
+                    self.values[scatter[e]] += v;
+                    e += 1;
+                    if a == b {
+                        diag[dof[a]] += v;
                     }
                 }
             }
         }
-        self.finish(&diag, rel_shift)
+        let out = self.finish(&diag, rel_shift);
+        self.diag = diag;
+        out
     }
 
     /// Sets the diagonal shift (a disk with no stiffness at all gets a unit
@@ -288,21 +401,98 @@ impl Stiffness {
     }
 
     /// Solves `(K + shift I) x = rhs` in place with the last factorisation.
+    ///
+    /// The two triangular solves run over the supernodes here: faer's
+    /// (`LltRef::solve_in_place_with_conj`) calls its dense triangular
+    /// solve and matrix product per supernode, and on the ~400 supernodes of
+    /// ~7 columns of a 1e3-disk factor that overhead made a solve cost a
+    /// fifth of a factorisation.
     pub fn solve_in_place(&mut self, x: &mut [f64]) {
         for (v, &p) in x.iter().zip(&self.position) {
             self.work[p] = *v;
         }
-        let llt = LltRef::new(&self.symbolic, &self.l_values);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut self.work, self.n, 1),
-            self.par,
-            MemStack::new(&mut self.solve_mem),
-        );
+        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
+            unreachable!("built supernodal");
+        };
+        let (row_idx, l, w) = (sym.row_idx(), &self.l_values, &mut self.work);
+        // L y = b, column by column: each supernode's dense part is
+        // column-major with its diagonal block on top.
+        for sn in &self.supernodes {
+            let (c, p) = (sn.ncols, sn.below);
+            let ld = c + p;
+            let rows = &row_idx[sn.rows..sn.rows + p];
+            let tmp = &mut self.gathered[..p];
+            tmp.iter_mut().for_each(|t| *t = 0.0);
+            let x = &mut w[sn.start..sn.start + c];
+            for j in 0..c {
+                let col = &l[sn.values + j * ld..sn.values + (j + 1) * ld];
+                let xj = x[j] / col[j];
+                x[j] = xj;
+                for (xi, li) in x[j + 1..].iter_mut().zip(&col[j + 1..c]) {
+                    *xi -= li * xj;
+                }
+                for (t, li) in tmp.iter_mut().zip(&col[c..]) {
+                    *t += li * xj;
+                }
+            }
+            for (&r, t) in rows.iter().zip(tmp.iter()) {
+                w[r] -= t;
+            }
+        }
+        // L^T x = y, supernodes in reverse.
+        for sn in self.supernodes.iter().rev() {
+            let (c, p) = (sn.ncols, sn.below);
+            let ld = c + p;
+            let rows = &row_idx[sn.rows..sn.rows + p];
+            let tmp = &mut self.gathered[..p];
+            for (t, &r) in tmp.iter_mut().zip(rows) {
+                *t = w[r];
+            }
+            let x = &mut w[sn.start..sn.start + c];
+            for j in (0..c).rev() {
+                let col = &l[sn.values + j * ld..sn.values + (j + 1) * ld];
+                let mut acc = x[j];
+                for (xi, li) in x[j + 1..].iter().zip(&col[j + 1..c]) {
+                    acc -= li * xi;
+                }
+                x[j] = (acc - dot(tmp, &col[c..])) / col[j];
+            }
+        }
         for (v, &p) in x.iter_mut().zip(&self.position) {
             *v = self.work[p];
         }
     }
+}
+
+/// `a . b` with four partial sums (vectorised; the rows below a
+/// supernode's diagonal block are ~20-30 long).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut acc = [0.0; 4];
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+/// One supernode of the factor: its first column and column count, the
+/// number of rows below its diagonal block, and where its row indices and
+/// values start in the factor's storage.
+struct Supernode {
+    start: usize,
+    ncols: usize,
+    below: usize,
+    rows: usize,
+    values: usize,
 }
 
 /// The non-associated reduced system of the re-linearisation steps: a
@@ -491,21 +681,46 @@ impl Reduced for NonAssociated<'_> {
     }
 }
 
-/// The entries of the lower triangle of the reduced matrix of `op`: the
-/// diagonal, then every contact's dof pairs, in the order the value
-/// assembly pushes them.
-fn lower_pattern_pairs(op: &Operator) -> Vec<Pair<usize, usize>> {
-    let n = 3 * op.n_disks;
-    let mut pairs: Vec<Pair<usize, usize>> = (0..n).map(|k| Pair::new(k, k)).collect();
-    for c in 0..op.n_contacts() {
-        let (m, dof, _, _) = op.local(c);
-        for a in 0..m {
-            for b in 0..m {
-                if dof[a] >= dof[b] {
-                    pairs.push(Pair::new(dof[a], dof[b]));
-                }
-            }
+/// The disk graph of `op` (disks sharing a contact) as sorted columns of a
+/// symmetric pattern without its diagonal: column pointers and rows.
+fn disk_graph(op: &Operator) -> (Vec<usize>, Vec<usize>) {
+    let nb = op.n_disks;
+    let mut count = vec![0usize; nb + 1];
+    for (&i, &j) in op.i.iter().zip(&op.j) {
+        if j != WALL {
+            count[i + 1] += 1;
+            count[j + 1] += 1;
         }
     }
-    pairs
+    for k in 0..nb {
+        count[k + 1] += count[k];
+    }
+    let mut fill = count.clone();
+    let mut idx = vec![0usize; count[nb]];
+    for (&i, &j) in op.i.iter().zip(&op.j) {
+        if j != WALL {
+            idx[fill[i]] = j;
+            fill[i] += 1;
+            idx[fill[j]] = i;
+            fill[j] += 1;
+        }
+    }
+    // Sort each column and drop repeated pairs, compacting in place.
+    let mut ptr = vec![0usize; nb + 1];
+    let mut end = 0;
+    for k in 0..nb {
+        let (a, b) = (count[k], count[k + 1]);
+        idx[a..b].sort_unstable();
+        let mut last = usize::MAX;
+        for t in a..b {
+            if idx[t] != last {
+                last = idx[t];
+                idx[end] = last;
+                end += 1;
+            }
+        }
+        ptr[k + 1] = end;
+    }
+    idx.truncate(end);
+    (ptr, idx)
 }

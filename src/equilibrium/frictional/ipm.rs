@@ -445,3 +445,79 @@ fn mean_normal(f: &[f64]) -> f64 {
     let nc = f.len() / 2;
     f.chunks_exact(2).map(|c| c[0].abs()).sum::<f64>() / nc.max(1) as f64
 }
+
+#[cfg(test)]
+mod bench {
+    use super::super::{IPM_EPS, IPM_MAX_ITER, NEAR_GAP, Solve, SolverKind, factor::Stiffness};
+    use std::time::Instant;
+
+    /// The support-tree route's first problem at `n` disks.
+    fn first_problem(n: usize) -> (crate::bed::Bed, crate::pipeline::GenerateSettings) {
+        let mut settings = crate::pipeline::GenerateSettings::default();
+        settings.packing.n = Some(n);
+        (
+            crate::pipeline::stage1(&settings).expect("stage 1 packs"),
+            settings,
+        )
+    }
+
+    /// Timing of the pieces: `cargo test --release --lib ipm::bench -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn time_pieces() {
+        let sizes: Vec<usize> = std::env::var("BENCH_N")
+            .ok()
+            .map(|s| s.split(',').map(|v| v.parse().expect("size")).collect())
+            .unwrap_or(vec![1000]);
+        for n in sizes {
+            let (bed, settings) = first_problem(n);
+            let mut solve = Solve::new(&bed, &settings.equilibrium, SolverKind::Admm, NEAR_GAP);
+            solve.links.retain(|l| !l.potential);
+            solve.force = vec![[0.0; 2]; solve.links.len()];
+            solve.pure_forces = true;
+            let p = solve.linearise();
+            let reps = if n <= 10_000 { 20 } else { 2 };
+            let t = Instant::now();
+            for _ in 0..reps {
+                std::hint::black_box(Stiffness::new(&p.op).expect("pattern"));
+            }
+            let t_new = t.elapsed().as_secs_f64() / reps as f64;
+            let mut stiff = Stiffness::new(&p.op).expect("pattern");
+            let blocks = vec![[1.0, 0.0, p.kappa]; p.n_contacts()];
+            let t = Instant::now();
+            for _ in 0..reps {
+                stiff.factor_blocks(&p.op, &blocks, 1e-12).expect("factor");
+            }
+            let t_fac = t.elapsed().as_secs_f64() / reps as f64;
+            let mut x = p.b.clone();
+            let t = Instant::now();
+            for _ in 0..reps {
+                x.copy_from_slice(&p.b);
+                stiff.solve_in_place(&mut x);
+            }
+            let t_sol = t.elapsed().as_secs_f64() / reps as f64;
+            let (mut t_ipm, mut iters) = (Vec::new(), 0);
+            if n <= 10_000 {
+                for _ in 0..5 {
+                    let t = Instant::now();
+                    let sol =
+                        super::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("ipm");
+                    t_ipm.push(t.elapsed().as_secs_f64());
+                    iters = sol.iterations;
+                }
+                t_ipm.sort_by(f64::total_cmp);
+            }
+            println!(
+                "n={n} nnz(L)={} flops {:.2e} updates {} supernodes={} new {:.3} ms factor {:.3} ms solve {:.3} ms ipm {:.2} ms ({iters} it)",
+                stiff.factor_nnz(),
+                stiff.flops().0,
+                stiff.flops().1,
+                stiff.supernodes(),
+                1e3 * t_new,
+                1e3 * t_fac,
+                1e3 * t_sol,
+                1e3 * t_ipm.get(t_ipm.len() / 2).copied().unwrap_or(0.0),
+            );
+        }
+    }
+}
