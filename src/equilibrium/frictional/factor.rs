@@ -102,8 +102,9 @@ impl Stiffness {
     ///
     /// The fill-reducing order is computed on the disk graph and each disk's
     /// three dofs kept together (their 3 x 3 blocks are dense), and the
-    /// permuted patterns are built block by block: measured at 1e3 disks,
-    /// 7.4 ms with AMD on the scalar pattern and faer's triplet sorts.
+    /// permuted patterns are built block by block (measured at 1e3 disks:
+    /// 5-7 ms with AMD on the scalar pattern and faer's triplet sorts,
+    /// 2 ms so; 1.6 s and 0.5 s at 1e5).
     pub fn new(op: &Operator) -> Result<Self, String> {
         let nb = op.n_disks;
         let n = 3 * nb;
@@ -114,27 +115,23 @@ impl Stiffness {
             supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SUPERNODAL,
             ..Default::default()
         };
-        // Approximate minimum degree on the disk graph: `block[disk]` is
-        // the disk's place in it.
+        // Approximate minimum degree on the disk graph: `block_inv[disk]`
+        // is the disk's place in the order, `block_fwd` its inverse.
         let (adj_ptr, adj) = disk_graph(op);
-        let block = {
-            let (mut fwd, mut inv) = (vec![0usize; nb], vec![0usize; nb]);
-            if nb > 0 {
-                let graph =
-                    SymbolicSparseColMat::new_checked(nb, nb, adj_ptr.clone(), None, adj.clone());
-                let mut mem = MemBuffer::new(amd::order_scratch::<usize>(nb, adj.len()));
-                amd::order(
-                    &mut fwd,
-                    &mut inv,
-                    graph.as_ref(),
-                    amd::Control::default(),
-                    MemStack::new(&mut mem),
-                )
-                .map_err(|e| format!("fill-reducing order: {e:?}"))?;
-            }
-            (fwd, inv)
-        };
-        let (block_fwd, block_inv) = block;
+        let graph = SymbolicSparseColMat::new_checked(nb, nb, adj_ptr, None, adj);
+        let (adj_ptr, adj) = (graph.col_ptr(), graph.row_idx());
+        let (mut block_fwd, mut block_inv) = (vec![0usize; nb], vec![0usize; nb]);
+        if nb > 0 {
+            let mut mem = MemBuffer::new(amd::order_scratch::<usize>(nb, adj.len()));
+            amd::order(
+                &mut block_fwd,
+                &mut block_inv,
+                graph.as_ref(),
+                amd::Control::default(),
+                MemStack::new(&mut mem),
+            )
+            .map_err(|e| format!("fill-reducing order: {e:?}"))?;
+        }
         let position: Vec<usize> = (0..n).map(|d| 3 * block_inv[d / 3] + d % 3).collect();
         // Neighbours of each permuted block, in permuted numbering, sorted.
         let mut nbr_ptr = vec![0usize; nb + 1];
@@ -269,9 +266,7 @@ impl Stiffness {
         let mut fl = 0.0;
         let mut owner = vec![0usize; self.n];
         for (k, sn) in self.supernodes.iter().enumerate() {
-            for c in sn.start..sn.start + sn.ncols {
-                owner[c] = k;
-            }
+            owner[sn.start..sn.start + sn.ncols].fill(k);
         }
         let mut pairs = 0;
         for sn in &self.supernodes {
