@@ -256,43 +256,6 @@ impl Stiffness {
         self.l_values.len()
     }
 
-    /// Flops of the numeric factorisation (multiply-adds, supernodal) and
-    /// the number of supernode updates.
-    #[cfg(test)]
-    pub fn flops(&self) -> (f64, usize) {
-        let SymbolicCholeskyRaw::Supernodal(sym) = self.symbolic.raw() else {
-            return (0.0, 0);
-        };
-        let mut fl = 0.0;
-        let mut owner = vec![0usize; self.n];
-        for (k, sn) in self.supernodes.iter().enumerate() {
-            owner[sn.start..sn.start + sn.ncols].fill(k);
-        }
-        let mut pairs = 0;
-        for sn in &self.supernodes {
-            let (c, p) = (sn.ncols as f64, sn.below as f64);
-            fl += c * c * c / 3.0 + c * c * p + c * p * (p + 1.0) / 2.0;
-            let rows = &sym.row_idx()[sn.rows..sn.rows + sn.below];
-            let mut last = usize::MAX;
-            for &r in rows {
-                if owner[r] != last {
-                    last = owner[r];
-                    pairs += 1;
-                }
-            }
-        }
-        (fl, pairs)
-    }
-
-    /// Supernodes of the factor (0 if simplicial).
-    #[cfg(test)]
-    pub fn supernodes(&self) -> usize {
-        match self.symbolic.raw() {
-            SymbolicCholeskyRaw::Supernodal(s) => s.n_supernodes(),
-            _ => 0,
-        }
-    }
-
     /// Assembles `sum_c [b_n b_t] M_c [b_n b_t]^T + shift I` for symmetric
     /// 2 x 2 contact blocks `M_c = [[m_nn, m_nt], [m_nt, m_tt]]` (given as
     /// `[m_nn, m_nt, m_tt]`) and factors it.
