@@ -573,6 +573,24 @@ fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_fa
     );
 }
 
+/// A Table 2 bernoulli bed whose re-linearisation took only inexact steps
+/// and wandered (residual 0.02-0.37 m g for 180 steps, light floor disks
+/// rolled 0.24 r by the interior point's arbitrary multipliers along their
+/// rolling modes) until the step cap: with those steps bounded by the
+/// iterations' shift it converges (140 steps, ~10 s). Checked against
+/// `verify`'s tolerances: one contact's friction (disks 400 and 427)
+/// exceeds `mu f_n` by 4.9e-12 of it, within verify's 1e-9 but above
+/// `assert_sound`'s 1e-12.
+#[test]
+fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
+    let b = bernoulli_stage1_bed(3840741419012094145);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    let res = residual(&b, &eq);
+    assert!(res <= 1e-9, "residual {res:e}");
+    assert_verifies(&b, &eq);
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

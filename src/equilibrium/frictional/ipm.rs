@@ -17,6 +17,15 @@ use super::problem::Problem;
 /// Relative shift of the reduced matrix (a disk free to roll on open or
 /// sliding contacts makes it singular in the limit).
 const REL_SHIFT: f64 = 1e-12;
+/// The shift of the iterations' matrices, larger: it also bounds the
+/// multipliers' (displacements') steps along near-mechanisms, where the
+/// matrix has eigenvalues far below it and the steps are otherwise
+/// arbitrary; an inexact re-linearisation step takes those multipliers as
+/// its increment. Measured on the 20 bernoulli beds of Table 2: with 1e-12
+/// the inexact steps rolled light floor disks by 0.24 r and 11 converged,
+/// with 1e-10 14 (the same statuses on 16 other beds of 2000-3000 disks and
+/// the 1e4 bed; 1e-8 stalls them).
+const ITER_SHIFT: f64 = 1e-10;
 /// Largest merit (relative residuals and gap) whose iterate is handed to the polish.
 const ACCEPT: f64 = 1e-4;
 /// Floor of a warm start's slacks and multipliers, as a fraction of the
@@ -209,7 +218,7 @@ pub(crate) fn solve(
                     1.0 / kappa + (d1 + d2) * (1.0 + mu * mu / kappa) + 4.0 * mu * mu * d1 * d2;
                 w_inv[c] = [wtt / det, -wnt / det, wnn / det];
             }
-            stiff.factor_blocks(&p.op, &w_inv, REL_SHIFT)?;
+            stiff.factor_blocks(&p.op, &w_inv, ITER_SHIFT)?;
             // The Newton system
             //   C^-1 df - B^T dy - A^T dz = e_d,  B df = e_p,
             //   A df - ds = e_s,                  Z ds + S dz = e_c,
