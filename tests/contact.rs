@@ -405,14 +405,64 @@ fn newton_lbfgs_and_qp_return_to_one_minimum_of_a_120_disk_stage1_bed() {
 }
 
 /// The stage-1 settle that stalled under the round-off acceptance alone
-/// (2000-iteration cap, residual 18 m g): flat steps that move no disk by
-/// more than 1e-3 of the smallest radius carry it to the minimum (1095
-/// Newton iterations, ~23 s).
+/// (2000-iteration cap, residual 18 m g); Newton alone needed 1095
+/// iterations (~23 s) once flat steps of at most 1e-3 of the smallest
+/// radius were allowed, FIRE's rearrangement and 2 Newton iterations ~7 s.
 #[test]
 fn newton_settles_the_1000_disk_stage1_bed_of_seed_5() {
     let b = stage1_bed(1000, 5);
     let eq = relax(&b, Model::Contact, SolverKind::Newton);
     assert_verifies(&b, &eq, Model::Contact);
+}
+
+/// A bed Newton alone left at its 2000-iteration cap (residual 145 m g):
+/// with FIRE doing the rearrangement of each stiffness stage it converges
+/// (~26 s, 3 Newton iterations).
+#[test]
+fn newton_settles_the_3000_disk_stage1_bed_of_seed_1() {
+    let b = stage1_bed(3000, 1);
+    let eq = relax(&b, Model::Contact, SolverKind::Newton);
+    assert_eq!(eq.status, Status::Converged);
+    assert_verifies(&b, &eq, Model::Contact);
+    let fire = eq.diagnostics["fire_steps"].as_u64().expect("fire steps");
+    assert!(
+        fire > 0 && eq.iterations < 20,
+        "{fire} FIRE steps, {} Newton iterations",
+        eq.iterations
+    );
+}
+
+/// FIRE alone drops a disk from three radii above the floor onto it: the
+/// overlap of the rest it finds is m g / k_n to the residual it was asked for.
+#[test]
+fn fire_drops_a_disk_onto_the_floor_and_rests_at_m_g_over_k_n() {
+    use granpack::equilibrium::energy::Energy;
+    use granpack::equilibrium::fire::{FireSettings, minimise};
+    let r = 2.5e-4;
+    let b = bed(4.0 * r, vec![disk(2.0 * r, 4.0 * r, r, [B, B])]);
+    let e = Energy::contact(&b);
+    let tol = 1e-6;
+    let out = minimise(
+        &e,
+        vec![0.0; 2],
+        &FireSettings {
+            tol,
+            max_steps: 1_000_000,
+        },
+    );
+    assert!(
+        out.residual <= tol,
+        "residual {:e} after {} steps",
+        out.residual,
+        out.steps
+    );
+    let settle = mass(r) * 9.8 / b.material.k_n;
+    let overlap = r - (4.0 * r + out.u[1]);
+    assert!(
+        (overlap - settle).abs() <= 2.0 * tol * settle,
+        "{overlap:e} vs {settle:e}"
+    );
+    assert!(out.u[0].abs() <= 1e-12 * r, "{:e}", out.u[0]);
 }
 
 /// How often cold starts (all solvers from the stage-1 positions) land in
@@ -520,6 +570,21 @@ proptest::proptest! {
     fn contact_gradient_and_hessian_match_central_differences((b, u) in derivatives::small_bed()) {
         let e = granpack::equilibrium::energy::Energy::contact(&b);
         derivatives::check(&e, &u)?;
+    }
+
+    /// FIRE's plain-double gradient is the double-double one up to round-off
+    /// of absolute coordinates (eps k_n times the bed's size).
+    #[test]
+    fn the_plain_gradient_matches_the_exact_one((b, u) in derivatives::small_bed()) {
+        let e = granpack::equilibrium::energy::Energy::contact(&b);
+        let (mut exact, mut plain) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+        e.gradient(&u, &mut exact);
+        e.gradient_plain(&u, &mut plain);
+        let size = b.container.width + b.disks.iter().map(|d| d.y + d.r).fold(0.0, f64::max);
+        let floor = 64.0 * f64::EPSILON * e.k * size;
+        for (a, c) in exact.iter().zip(&plain) {
+            proptest::prop_assert!((a - c).abs() <= floor + 1e-12 * a.abs(), "{a:e} vs {c:e}");
+        }
     }
 }
 

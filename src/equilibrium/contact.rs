@@ -12,6 +12,7 @@
 use serde_json::json;
 
 use super::energy::Energy;
+use super::fire::{self, FireSettings};
 use super::newton::{self, NewtonSettings};
 use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
 use crate::bed::{Bed, Contact, Model, WallContact};
@@ -74,6 +75,12 @@ pub(crate) fn newton_settings(bed: &Bed, tol: f64, max_iter: Option<usize>) -> N
 const STIFFEN: f64 = 10.0;
 /// Residual (over `m g`) each softened stage is solved to.
 const STAGE_TOL: f64 = 1e-3;
+/// Residual FIRE relaxes each stage to before Newton (a softened stage is
+/// then done): measured on the 1000-disk stage-1 bed of seed 1, Newton
+/// needs 2 iterations after it at `k_n`.
+const FIRE_TOL: f64 = 1e-3;
+/// FIRE steps per stage at most (Newton goes on from wherever it stops).
+const FIRE_MAX_STEPS: usize = 200_000;
 
 /// First stiffness of the continuation: soft enough that the deepest
 /// overlap is ~1 % of a mean radius (estimated from the weight of one
@@ -101,6 +108,11 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // rearrange in proportionally fewer, longer steps; each stiffening then
     // starts next to its minimum. Only the last stage, at the true `k_n`,
     // decides the result and its residual.
+    // Within each stage FIRE does the rearranging (one gradient a step, as
+    // many steps as the fall needs) and Newton the last digits: measured on
+    // 1000-disk stage-1 beds, seeds 1-6, 5.6-12.7 s against 23-37 s of
+    // Newton alone (1101-1672 iterations), and 3000-disk beds that Newton
+    // alone left at its 2000-iteration cap converge.
     // Only a start without overlaps (a stage-1 bed) is softened: a bed that
     // is already compressed sits in some basin, and softening it would
     // let it leave that basin.
@@ -119,11 +131,24 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let mut u = vec![0.0; 2 * bed.disks.len()];
     let (mut iterations, mut stages) = (0usize, 0usize);
     let mut totals = [0usize; 6];
+    let (mut fire_steps, mut fire_restarts) = (0usize, 0usize);
     let out = loop {
         e.k = kk;
         let last = kk >= k;
         ns.tol = if last { 0.25 * settings.tol } else { STAGE_TOL };
         ns.max_iter = cap.saturating_sub(iterations).max(1);
+        if !compressed {
+            // The rearrangement by radii is FIRE's; Newton finishes the stage.
+            let fire = FireSettings {
+                tol: FIRE_TOL.max(ns.tol),
+                max_steps: FIRE_MAX_STEPS,
+            };
+            let relaxed = fire::minimise(&e, u, &fire);
+            fire_steps += relaxed.steps;
+            fire_restarts += relaxed.restarts;
+            u = relaxed.u;
+            e.fold(&mut u);
+        }
         let out = newton::minimise_contact(&e, u, &ns);
         iterations += out.iterations;
         stages += 1;
@@ -159,6 +184,8 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     diag.insert("capped_steps".into(), json!(totals[4]));
     diag.insert("gauss_newton_steps".into(), json!(totals[5]));
     diag.insert("final_stage_iterations".into(), json!(out.iterations));
+    diag.insert("fire_steps".into(), json!(fire_steps));
+    diag.insert("fire_restarts".into(), json!(fire_restarts));
     let diag = serde_json::Value::Object(diag);
     finish(
         bed,

@@ -67,6 +67,8 @@ pub struct Energy {
     verlet: RefCell<Verlet>,
     /// Folded displacement: the variables `u` are measured from `x0 + shift`.
     shift: RefCell<Vec<f64>>,
+    /// Scratch of [`Energy::gradient_plain`]: absolute centres.
+    plain_positions: RefCell<Vec<[f64; 2]>>,
 }
 
 /// `a + b` as an unevaluated sum `s + e`, exactly (Knuth).
@@ -153,6 +155,7 @@ impl Energy {
             all_pairs: false,
             verlet: RefCell::new(Verlet::default()),
             shift: RefCell::new(vec![0.0; 2 * n]),
+            plain_positions: RefCell::new(Vec::new()),
         }
     }
 
@@ -469,6 +472,50 @@ impl Energy {
             grad[2 * i + 1] += self.k * o * dir[1];
         });
         for i in 0..self.n() {
+            grad[2 * i + 1] += self.m[i] * self.g;
+        }
+    }
+
+    /// [`Energy::gradient`] in plain doubles from absolute positions, about
+    /// five times cheaper: its force noise (`eps k_n` times the bed's size)
+    /// is far below what a relaxation to a residual of ~1e-3 needs, not
+    /// below the final tolerance (FIRE's bulk phase only).
+    pub fn gradient_plain(&self, u: &[f64], grad: &mut [f64]) {
+        self.ensure_list(&[u]);
+        let n = self.n();
+        let mut pos = self.plain_positions.borrow_mut();
+        pos.clear();
+        {
+            let sh = self.shift.borrow();
+            pos.extend((0..n).map(|i| {
+                [
+                    self.x0[i][0] + (sh[2 * i] + u[2 * i]),
+                    self.x0[i][1] + (sh[2 * i + 1] + u[2 * i + 1]),
+                ]
+            }));
+        }
+        let p = &*pos;
+        grad.iter_mut().for_each(|v| *v = 0.0);
+        self.for_each_pair(|i, j, rest, two| {
+            let d = [p[j][0] - p[i][0], p[j][1] - p[i][1]];
+            let l2 = d[0] * d[0] + d[1] * d[1];
+            if two || l2 < rest * rest {
+                let l = l2.sqrt();
+                let c = self.k * (rest - l) / l;
+                grad[2 * i] += c * d[0];
+                grad[2 * i + 1] += c * d[1];
+                grad[2 * j] -= c * d[0];
+                grad[2 * j + 1] -= c * d[1];
+            }
+        });
+        for (i, q) in p.iter().enumerate() {
+            for w in Wall::ALL {
+                let (o, dir) = wall_geometry(w, self.width, q[0], q[1], self.r[i]);
+                if o > 0.0 || self.wall_bonds[i] & wall_bit(w) != 0 {
+                    grad[2 * i] += self.k * o * dir[0];
+                    grad[2 * i + 1] += self.k * o * dir[1];
+                }
+            }
             grad[2 * i + 1] += self.m[i] * self.g;
         }
     }

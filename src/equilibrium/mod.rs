@@ -208,6 +208,7 @@ pub fn relax(bed: &Bed, settings: &EquilibriumSettings) -> Result<Equilibrium> {
 pub mod bonded;
 pub mod contact;
 pub mod energy;
+pub mod fire;
 pub mod frictional;
 pub mod lbfgs;
 pub mod newton;
