@@ -67,3 +67,28 @@ fn multistart_refuses_a_relaxed_bed() {
     bed.model = Model::Frictional;
     assert!(run(&bed, &MultistartSettings::default()).is_err());
 }
+
+/// Perturbed starts of a frictionless bed overlap by up to twice the
+/// amplitude (far from any equilibrium) and are relaxed like a stage-1 bed
+/// (softened, FIRE, Newton): every start converges. Newton alone at `k_n`
+/// from them left 3 of 4 starts of a 200-disk packing unconverged.
+#[test]
+fn contact_starts_far_from_equilibrium_all_converge_to_verified_minima() {
+    let bed = packing(200);
+    let settings = MultistartSettings {
+        starts: 4,
+        equilibrium: EquilibriumSettings {
+            model: Model::Contact,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let report = run(&bed, &settings).unwrap();
+    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    let visits: usize = report.equilibria.iter().map(|e| e.starts).sum();
+    assert_eq!(visits, 4);
+    for b in &report.beds {
+        let v = granpack::verify::verify(b, &Default::default());
+        assert!(v.violations.is_empty(), "{}", v.summary());
+    }
+}

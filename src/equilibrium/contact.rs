@@ -79,6 +79,9 @@ const STAGE_TOL: f64 = 1e-3;
 /// then done): measured on the 1000-disk stage-1 bed of seed 1, Newton
 /// needs 2 iterations after it at `k_n`.
 const FIRE_TOL: f64 = 1e-3;
+/// Deepest overlap (over the smallest radius) above which a start is far
+/// from any equilibrium and is relaxed like a stage-1 bed.
+const FAR_OVERLAP: f64 = 1e-2;
 /// FIRE steps per stage at most (Newton goes on from wherever it stops).
 const FIRE_MAX_STEPS: usize = 200_000;
 
@@ -113,21 +116,20 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // 1000-disk stage-1 beds, seeds 1-6, 5.6-12.7 s against 23-37 s of
     // Newton alone (1101-1672 iterations), and 3000-disk beds that Newton
     // alone left at its 2000-iteration cap converge.
-    // Only a start without overlaps (a stage-1 bed) is softened: a bed that
-    // is already compressed sits in some basin, and softening it would
-    // let it leave that basin.
+    // Only a start without overlaps (a stage-1 bed) or one far from any
+    // equilibrium (an overlap of FAR_OVERLAP r, a thousand times those of
+    // a settled bed: `multistart`'s perturbed starts) is softened: a bed
+    // near equilibrium sits in some basin, and softening it would let it
+    // leave that basin.
     let (pairs, walls) = e.loaded_terms(&vec![0.0; 2 * bed.disks.len()]);
     let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
-    let compressed = pairs
+    let deepest = pairs
         .iter()
         .map(|p| p.2)
         .chain(walls.iter().map(|w| w.2))
-        .any(|o| o > 1e-9 * rmin);
-    let mut kk = if compressed {
-        k
-    } else {
-        start_stiffness(bed, k)
-    };
+        .fold(0.0, f64::max);
+    let softened = deepest <= 1e-9 * rmin || deepest > FAR_OVERLAP * rmin;
+    let mut kk = if softened { start_stiffness(bed, k) } else { k };
     let mut u = vec![0.0; 2 * bed.disks.len()];
     let (mut iterations, mut stages) = (0usize, 0usize);
     let mut totals = [0usize; 6];
@@ -137,7 +139,7 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let last = kk >= k;
         ns.tol = if last { 0.25 * settings.tol } else { STAGE_TOL };
         ns.max_iter = cap.saturating_sub(iterations).max(1);
-        if !compressed {
+        if softened {
             // The rearrangement by radii is FIRE's; Newton finishes the stage.
             let fire = FireSettings {
                 tol: FIRE_TOL.max(ns.tol),
