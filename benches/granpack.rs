@@ -33,7 +33,7 @@ fn stage2_bench(c: &mut Criterion) {
     g.sample_size(10);
     // Each model with each of its solvers at the sizes that finish within a
     // bench's budget here (the README's tables give the larger ones, timed
-    // once: frictional 3e3 takes 8-11 s and 1e4 ~100 s, contact/newton 1e3 ~50 s, and
+    // once: frictional 3e3 takes 6-11 s and 1e4 ~60 s, contact/newton 1e3 ~7 s, and
     // contact/qp stops at its iteration cap at 100 disks).
     let cases = [
         (Model::Frictional, SolverKind::Admm, 1_000usize),

@@ -1,6 +1,6 @@
 //! Median wall times of the pipeline at one size, for the README's table:
 //! `cargo run --release --example timing -- N MODEL REPEATS [SOLVER]`
-//! (MODEL: none, frictional, contact, bonded; SOLVER: the model's default,
+//! (MODEL: none, frictional, contact, rigid, bonded; SOLVER: the model's default,
 //! or qp, admm, newton, lbfgs). Prints the medians of stage 1 and stage 2,
 //! the status, and the peak memory of the process (one run's worth: each
 //! run's bed is dropped before the next). For stage 1 alone see
@@ -33,6 +33,7 @@ fn main() {
         Some("none") => Model::None,
         Some("contact") => Model::Contact,
         Some("bonded") => Model::Bonded,
+        Some("rigid") => Model::Rigid,
         _ => Model::Frictional,
     };
     let repeats: usize = args.next().and_then(|s| s.parse().ok()).unwrap_or(5);

@@ -83,7 +83,10 @@ const FIRE_TOL: f64 = 1e-3;
 /// from any equilibrium and is relaxed like a stage-1 bed.
 const FAR_OVERLAP: f64 = 1e-2;
 /// FIRE steps per stage at most (Newton goes on from wherever it stops).
-const FIRE_MAX_STEPS: usize = 200_000;
+/// Measured at 1e4 disks: with 2e5 the third stage stopped at residual 7.8
+/// and Newton needed 1121 iterations there (490 s in all); uncapped, FIRE
+/// took 376 981 steps and Newton 2 iterations at the end (324 s).
+const FIRE_MAX_STEPS: usize = 2_000_000;
 
 /// First stiffness of the continuation: soft enough that the deepest
 /// overlap is ~1 % of a mean radius (estimated from the weight of one
@@ -134,6 +137,7 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let (mut iterations, mut stages) = (0usize, 0usize);
     let mut totals = [0usize; 6];
     let (mut fire_steps, mut fire_restarts) = (0usize, 0usize);
+    let mut stage_log = Vec::new();
     let out = loop {
         e.k = kk;
         let last = kk >= k;
@@ -148,10 +152,22 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             let relaxed = fire::minimise(&e, u, &fire);
             fire_steps += relaxed.steps;
             fire_restarts += relaxed.restarts;
+            stage_log.push(json!({
+                "k_n": kk,
+                "fire_steps": relaxed.steps,
+                "fire_residual": relaxed.residual,
+            }));
             u = relaxed.u;
             e.fold(&mut u);
         }
         let out = newton::minimise_contact(&e, u, &ns);
+        if !softened {
+            stage_log.push(json!({ "k_n": kk }));
+        }
+        if let Some(serde_json::Value::Object(m)) = stage_log.last_mut() {
+            m.insert("newton_iterations".into(), json!(out.iterations));
+            m.insert("newton_residual".into(), json!(out.residual));
+        }
         iterations += out.iterations;
         stages += 1;
         for (t, v) in totals.iter_mut().zip([
@@ -188,6 +204,7 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     diag.insert("final_stage_iterations".into(), json!(out.iterations));
     diag.insert("fire_steps".into(), json!(fire_steps));
     diag.insert("fire_restarts".into(), json!(fire_restarts));
+    diag.insert("stages".into(), json!(stage_log));
     let diag = serde_json::Value::Object(diag);
     finish(
         bed,
