@@ -92,3 +92,22 @@ fn contact_starts_far_from_equilibrium_all_converge_to_verified_minima() {
         assert!(v.violations.is_empty(), "{}", v.summary());
     }
 }
+
+/// The bonded network buckles by ~10 radii from each start; with FIRE
+/// before Newton every start of the default 200-disk packing converges
+/// (Newton alone: 2 of 10), to several distinct stationary points.
+#[test]
+fn every_bonded_start_of_a_200_disk_packing_converges() {
+    let bed = packing(200);
+    let settings = MultistartSettings {
+        starts: 10,
+        ..Default::default()
+    };
+    let report = run(&bed, &settings).unwrap();
+    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    assert!(report.equilibria.len() >= 2, "{:?}", report.equilibria);
+    for (e, b) in report.equilibria.iter().zip(&report.beds) {
+        assert!(e.max_residual <= 1e-9, "{e:?}");
+        assert_eq!(granpack::balance::residuals(b).max(), e.max_residual);
+    }
+}

@@ -25,8 +25,9 @@
 
 use serde_json::json;
 
-use super::contact::{finish, newton_settings};
+use super::contact::{FIRE_MAX_STEPS, FIRE_TOL, finish, newton_settings};
 use super::energy::Energy;
+use super::fire::{self, FireSettings};
 use super::newton::{self, inertia};
 use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
 use crate::bed::{Bed, Model};
@@ -55,8 +56,23 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
         SolverKind::Lbfgs => super::lbfgs::minimise(&e, settings.tol, settings.max_iter),
         _ => {
             let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
-            let out = newton::minimise(&e, vec![0.0; 2 * n], &ns);
-            let d = serde_json::Value::Object(out.diagnostics(&ns));
+            // The network buckles by ~10 radii from the placed positions:
+            // FIRE does that, Newton the last digits (measured on the
+            // 200-disk packing of Fig. 5, 10 multistart starts: 10 converge
+            // in 16 s, against 2 in 38 s with Newton alone). A start already
+            // within FIRE's tolerance takes no FIRE step.
+            let fire = FireSettings {
+                tol: FIRE_TOL,
+                max_steps: FIRE_MAX_STEPS,
+            };
+            let relaxed = fire::minimise(&e, vec![0.0; 2 * n], &fire);
+            let mut u0 = relaxed.u;
+            e.fold(&mut u0);
+            let out = newton::minimise(&e, u0, &ns);
+            let mut d = out.diagnostics(&ns);
+            d.insert("fire_steps".into(), json!(relaxed.steps));
+            d.insert("fire_residual".into(), json!(relaxed.residual));
+            let d = serde_json::Value::Object(d);
             (out.u, out.status, out.iterations, d)
         }
     };

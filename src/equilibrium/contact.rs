@@ -78,7 +78,7 @@ const STAGE_TOL: f64 = 1e-3;
 /// Residual FIRE relaxes each stage to before Newton (a softened stage is
 /// then done): measured on the 1000-disk stage-1 bed of seed 1, Newton
 /// needs 2 iterations after it at `k_n`.
-const FIRE_TOL: f64 = 1e-3;
+pub(crate) const FIRE_TOL: f64 = 1e-3;
 /// Deepest overlap (over the smallest radius) above which a start is far
 /// from any equilibrium and is relaxed like a stage-1 bed.
 const FAR_OVERLAP: f64 = 1e-2;
@@ -86,7 +86,7 @@ const FAR_OVERLAP: f64 = 1e-2;
 /// Measured at 1e4 disks: with 2e5 the third stage stopped at residual 7.8
 /// and Newton needed 1121 iterations there (490 s in all); uncapped, FIRE
 /// took 376 981 steps and Newton 2 iterations at the end (324 s).
-const FIRE_MAX_STEPS: usize = 2_000_000;
+pub(crate) const FIRE_MAX_STEPS: usize = 2_000_000;
 
 /// First stiffness of the continuation: soft enough that the deepest
 /// overlap is ~1 % of a mean radius (estimated from the weight of one
