@@ -87,9 +87,11 @@ fn contact_starts_far_from_equilibrium_all_converge_to_verified_minima() {
     assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
     let visits: usize = report.equilibria.iter().map(|e| e.starts).sum();
     assert_eq!(visits, 4);
-    for b in &report.beds {
+    for (e, b) in report.equilibria.iter().zip(&report.beds) {
         let v = granpack::verify::verify(b, &Default::default());
         assert!(v.violations.is_empty(), "{}", v.summary());
+        // The Hessian's inertia at each result is measured, not left open.
+        assert!(e.minimum.is_some(), "{e:?}");
     }
 }
 

@@ -281,6 +281,22 @@ pub(crate) fn finish(
             "disks_under_two_contacts".into(),
             json!(count.iter().filter(|&&c| c < 2).count()),
         );
+        if model == Model::Contact && !obj.contains_key("hessian_zero") {
+            // Whether the result is a strict minimum (what `multistart`
+            // reports): a disk held by nothing sideways (on the floor
+            // alone) or a rattler leaves zero eigenvalues, an unstable
+            // stationary point negative ones.
+            match newton::inertia(2 * n, &e.hessian(u, true), super::bonded::ZERO_TOL * e.k) {
+                Ok(i) => {
+                    obj.insert("hessian_negative".into(), json!(i.negative));
+                    obj.insert("hessian_zero".into(), json!(i.zero));
+                    obj.insert("inertia_method".into(), json!(i.method));
+                }
+                Err(msg) => {
+                    obj.insert("inertia_error".into(), json!(msg));
+                }
+            }
+        }
     }
     assemble(
         bed,
