@@ -415,6 +415,27 @@ fn newton_settles_the_1000_disk_stage1_bed_of_seed_5() {
     assert_verifies(&b, &eq, Model::Contact);
 }
 
+/// Cold starts: every solver takes a stage-1 bed through the same FIRE
+/// continuation and converges from its end, so all three settle it into
+/// one minimum (measured: 1e-14 r apart on 100-disk beds of seeds 1-4;
+/// before, L-BFGS did not finish a 1000-disk bed in 120 s and qp ended
+/// at its cap).
+#[test]
+fn newton_lbfgs_and_qp_settle_a_100_disk_stage1_bed_into_one_minimum() {
+    let b = stage1_bed(100, 2);
+    let sols: Vec<Equilibrium> = CONTACT_SOLVERS
+        .iter()
+        .map(|&s| relax(&b, Model::Contact, s))
+        .collect();
+    for (eq, solver) in sols.iter().zip(CONTACT_SOLVERS) {
+        assert_eq!(eq.status, Status::Converged, "{solver:?}");
+        assert_verifies(&b, eq, Model::Contact);
+        assert!(eq.diagnostics["fire_steps"].as_u64().unwrap() > 0, "{solver:?}");
+    }
+    assert_same_minimum(&b, &sols[0], &sols[1], "qp vs newton");
+    assert_same_minimum(&b, &sols[0], &sols[2], "lbfgs vs newton");
+}
+
 /// A bed Newton alone left at its 2000-iteration cap (residual 145 m g):
 /// with FIRE doing the rearrangement of each stiffness stage it converges
 /// (~26 s, 3 Newton iterations).

@@ -53,7 +53,9 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     let e = Energy::bonded(bed, settings.bonded_walls);
     let n = bed.disks.len();
     let (u, status, iterations, mut diag) = match solver {
-        SolverKind::Lbfgs => super::lbfgs::minimise(&e, settings.tol, settings.max_iter),
+        SolverKind::Lbfgs => {
+            super::lbfgs::minimise(&e, vec![0.0; 2 * n], settings.tol, settings.max_iter)
+        }
         _ => {
             let ns = newton_settings(bed, 0.25 * settings.tol, settings.max_iter);
             // The network buckles by ~10 radii from the placed positions:

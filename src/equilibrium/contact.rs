@@ -102,6 +102,86 @@ fn start_stiffness(bed: &Bed, k: f64) -> f64 {
     soft.clamp(1e-4 * k, k)
 }
 
+/// Whether a start is relaxed from a softened bed: one without overlaps (a
+/// stage-1 bed) or far from any equilibrium (an overlap of `FAR_OVERLAP`
+/// r, a thousand times those of a settled bed: `multistart`'s perturbed
+/// starts). A bed near equilibrium sits in some basin, and softening it
+/// would let it leave that basin.
+fn needs_softening(e: &Energy) -> bool {
+    let (pairs, walls) = e.loaded_terms(&vec![0.0; 2 * e.n()]);
+    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
+    let deepest = pairs
+        .iter()
+        .map(|p| p.2)
+        .chain(walls.iter().map(|w| w.2))
+        .fold(0.0, f64::max);
+    deepest <= 1e-9 * rmin || deepest > FAR_OVERLAP * rmin
+}
+
+/// FIRE's part of the continuation: what it did, stage by stage.
+#[derive(Default)]
+struct FireLog {
+    steps: usize,
+    restarts: usize,
+    stages: Vec<serde_json::Value>,
+}
+
+impl FireLog {
+    /// Relaxes `u` by FIRE at the current stiffness `e.k` to `FIRE_TOL`.
+    fn stage(&mut self, e: &Energy, u: Vec<f64>) -> Vec<f64> {
+        let fire = FireSettings {
+            tol: FIRE_TOL,
+            max_steps: FIRE_MAX_STEPS,
+        };
+        let relaxed = fire::minimise(e, u, &fire);
+        self.steps += relaxed.steps;
+        self.restarts += relaxed.restarts;
+        self.stages.push(json!({
+            "k_n": e.k,
+            "fire_steps": relaxed.steps,
+            "fire_residual": relaxed.residual,
+        }));
+        let mut u = relaxed.u;
+        e.fold(&mut u);
+        u
+    }
+
+    fn record(self, diag: &mut serde_json::Map<String, serde_json::Value>) {
+        diag.insert("fire_steps".into(), json!(self.steps));
+        diag.insert("fire_restarts".into(), json!(self.restarts));
+        diag.insert("stages".into(), json!(self.stages));
+    }
+}
+
+/// The start the `lbfgs` and `qp` solvers take on a bed that
+/// [`needs_softening`]: the stiffness continuation relaxed by FIRE alone,
+/// ending within `FIRE_TOL` at `k_n` (zero displacements otherwise), and
+/// FIRE's account for the diagnostics. Each solver then converges from
+/// there, as Newton does.
+pub(crate) fn fire_start(
+    bed: &Bed,
+    e: &mut Energy,
+) -> (Vec<f64>, serde_json::Map<String, serde_json::Value>) {
+    let mut u = vec![0.0; 2 * e.n()];
+    let mut fire = FireLog::default();
+    if needs_softening(e) {
+        let k = e.k;
+        let mut kk = start_stiffness(bed, k);
+        loop {
+            e.k = kk;
+            u = fire.stage(e, u);
+            if kk >= k {
+                break;
+            }
+            kk = (kk * STIFFEN).min(k);
+        }
+        e.k = k;
+    }
+    let mut diag = serde_json::Map::new();
+    fire.record(&mut diag);
+    (u, diag)
+}
+
 fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let mut e = Energy::contact(bed);
     let k = e.k;
@@ -116,28 +196,16 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // decides the result and its residual.
     // Within each stage FIRE does the rearranging (one gradient a step, as
     // many steps as the fall needs) and Newton the last digits: measured on
-    // 1000-disk stage-1 beds, seeds 1-6, 5.6-12.7 s against 23-37 s of
+    // 1000-disk stage-1 beds, seeds 1-6, 4.8-12.5 s against 23-37 s of
     // Newton alone (1101-1672 iterations), and 3000-disk beds that Newton
     // alone left at its 2000-iteration cap converge.
-    // Only a start without overlaps (a stage-1 bed) or one far from any
-    // equilibrium (an overlap of FAR_OVERLAP r, a thousand times those of
-    // a settled bed: `multistart`'s perturbed starts) is softened: a bed
-    // near equilibrium sits in some basin, and softening it would let it
-    // leave that basin.
-    let (pairs, walls) = e.loaded_terms(&vec![0.0; 2 * bed.disks.len()]);
-    let rmin = e.r.iter().copied().fold(f64::INFINITY, f64::min);
-    let deepest = pairs
-        .iter()
-        .map(|p| p.2)
-        .chain(walls.iter().map(|w| w.2))
-        .fold(0.0, f64::max);
-    let softened = deepest <= 1e-9 * rmin || deepest > FAR_OVERLAP * rmin;
+    // Which starts are softened: [`needs_softening`].
+    let softened = needs_softening(&e);
     let mut kk = if softened { start_stiffness(bed, k) } else { k };
     let mut u = vec![0.0; 2 * bed.disks.len()];
     let (mut iterations, mut stages) = (0usize, 0usize);
     let mut totals = [0usize; 6];
-    let (mut fire_steps, mut fire_restarts) = (0usize, 0usize);
-    let mut stage_log = Vec::new();
+    let mut fire = FireLog::default();
     let out = loop {
         e.k = kk;
         let last = kk >= k;
@@ -145,26 +213,13 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         ns.max_iter = cap.saturating_sub(iterations).max(1);
         if softened {
             // The rearrangement by radii is FIRE's; Newton finishes the stage.
-            let fire = FireSettings {
-                tol: FIRE_TOL.max(ns.tol),
-                max_steps: FIRE_MAX_STEPS,
-            };
-            let relaxed = fire::minimise(&e, u, &fire);
-            fire_steps += relaxed.steps;
-            fire_restarts += relaxed.restarts;
-            stage_log.push(json!({
-                "k_n": kk,
-                "fire_steps": relaxed.steps,
-                "fire_residual": relaxed.residual,
-            }));
-            u = relaxed.u;
-            e.fold(&mut u);
+            u = fire.stage(&e, u);
         }
         let out = newton::minimise_contact(&e, u, &ns);
         if !softened {
-            stage_log.push(json!({ "k_n": kk }));
+            fire.stages.push(json!({ "k_n": kk }));
         }
-        if let Some(serde_json::Value::Object(m)) = stage_log.last_mut() {
+        if let Some(serde_json::Value::Object(m)) = fire.stages.last_mut() {
             m.insert("newton_iterations".into(), json!(out.iterations));
             m.insert("newton_residual".into(), json!(out.residual));
         }
@@ -202,9 +257,7 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     diag.insert("capped_steps".into(), json!(totals[4]));
     diag.insert("gauss_newton_steps".into(), json!(totals[5]));
     diag.insert("final_stage_iterations".into(), json!(out.iterations));
-    diag.insert("fire_steps".into(), json!(fire_steps));
-    diag.insert("fire_restarts".into(), json!(fire_restarts));
-    diag.insert("stages".into(), json!(stage_log));
+    fire.record(&mut diag);
     let diag = serde_json::Value::Object(diag);
     finish(
         bed,

@@ -476,10 +476,11 @@ impl Energy {
         }
     }
 
-    /// [`Energy::gradient`] in plain doubles from absolute positions, about
-    /// five times cheaper: its force noise (`eps k_n` times the bed's size)
-    /// is far below what a relaxation to a residual of ~1e-3 needs, not
-    /// below the final tolerance (FIRE's bulk phase only).
+    /// [`Energy::gradient`] in plain doubles from absolute positions
+    /// (measured: a FIRE step on 1000 disks 100 us against 245 us with the
+    /// double-double gradient). Its force noise (`eps k_n` times the bed's
+    /// size) is far below what a relaxation to a residual of ~1e-3 needs,
+    /// not below the final tolerance: FIRE's bulk phase only.
     pub fn gradient_plain(&self, u: &[f64], grad: &mut [f64]) {
         self.ensure_list(&[u]);
         let n = self.n();

@@ -126,6 +126,15 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &FireSettings) -> FireOutcome {
             *x += dt * w;
         }
     }
+    if residual2 > tol2 {
+        // Out of steps: the residual of where the last step landed.
+        e.gradient_plain(&u, &mut grad);
+        residual2 = grad
+            .chunks_exact(2)
+            .zip(&inv_weight2)
+            .map(|(q, w)| (q[0] * q[0] + q[1] * q[1]) * w)
+            .fold(0.0, f64::max);
+    }
     let residual = residual2.sqrt();
     FireOutcome {
         u,

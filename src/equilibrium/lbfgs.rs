@@ -98,8 +98,13 @@ impl Gradient for Scaled<'_> {
 
 /// Solves the contact model with L-BFGS.
 pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
-    let e = Energy::contact(bed);
-    let (u, status, iterations, diag) = minimise(&e, settings.tol, settings.max_iter);
+    let mut e = Energy::contact(bed);
+    // The rearrangement of a stage-1 bed by FIRE, as for Newton.
+    let (u0, fire) = super::contact::fire_start(bed, &mut e);
+    let (u, status, iterations, mut diag) = minimise(&e, u0, settings.tol, settings.max_iter);
+    if let Some(obj) = diag.as_object_mut() {
+        obj.extend(fire);
+    }
     finish(
         bed,
         &e,
@@ -113,10 +118,11 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     )
 }
 
-/// Minimises `e` from the stage-1 positions until the max scaled gradient
+/// Minimises `e` from displacements `u0` until the max scaled gradient
 /// is below `tol / 4`: displacements, status, iterations, diagnostics.
 pub fn minimise(
     e: &Energy,
+    u0: Vec<f64>,
     tol: f64,
     max_iter: Option<usize>,
 ) -> (Vec<f64>, Status, usize, serde_json::Value) {
@@ -127,7 +133,7 @@ pub fn minimise(
     let len = mean_m * g / e.k;
     let target = 0.25 * tol;
     let max_iter = max_iter.unwrap_or(200_000) as u64;
-    let mut u = vec![0.0; 2 * n];
+    let mut u = u0;
     let mut grad = vec![0.0; 2 * n];
     let (mut iterations, mut runs, mut evaluations, mut line_search_exits) =
         (0u64, 0usize, 0usize, 0usize);

@@ -220,7 +220,9 @@ fn usable(s: SolverStatus) -> bool {
 
 /// Solves the contact model by sequential QPs.
 pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
-    let e = Energy::contact(bed);
+    let mut e = Energy::contact(bed);
+    // The rearrangement of a stage-1 bed by FIRE, as for Newton.
+    let (u0, fire) = super::contact::fire_start(bed, &mut e);
     let n = bed.disks.len();
     let g = if e.g > 0.0 { e.g } else { 1.0 };
     let mean_m = e.m.iter().sum::<f64>() / n as f64;
@@ -231,7 +233,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let mut radius = radius_max;
     let target = 0.5 * settings.tol;
     let max_outer = settings.max_iter.unwrap_or(500);
-    let mut u = vec![0.0; 2 * n];
+    let mut u = u0;
     let mut grad = vec![0.0; 2 * n];
     e.gradient(&u, &mut grad);
     let mut res = e.residual(&grad);
@@ -319,7 +321,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             status = Status::Converged;
         }
     }
-    let diag = json!({
+    let mut diag = json!({
         "polish_steps": polish_steps,
         "outer_steps": outer,
         "interior_point_iterations": ip_iterations,
@@ -328,6 +330,9 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         "last_qp_status": last_qp,
         "failure": failure,
     });
+    if let Some(obj) = diag.as_object_mut() {
+        obj.extend(fire);
+    }
     finish(
         bed,
         &e,
