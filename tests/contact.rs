@@ -430,7 +430,10 @@ fn newton_lbfgs_and_qp_settle_a_100_disk_stage1_bed_into_one_minimum() {
     for (eq, solver) in sols.iter().zip(CONTACT_SOLVERS) {
         assert_eq!(eq.status, Status::Converged, "{solver:?}");
         assert_verifies(&b, eq, Model::Contact);
-        assert!(eq.diagnostics["fire_steps"].as_u64().unwrap() > 0, "{solver:?}");
+        assert!(
+            eq.diagnostics["fire_steps"].as_u64().unwrap() > 0,
+            "{solver:?}"
+        );
     }
     assert_same_minimum(&b, &sols[0], &sols[1], "qp vs newton");
     assert_same_minimum(&b, &sols[0], &sols[2], "lbfgs vs newton");
