@@ -76,11 +76,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &FireSettings) -> FireOutcome {
     let mut steps = 0;
     while steps < s.max_steps {
         e.gradient_plain(&u, &mut grad);
-        residual2 = grad
-            .chunks_exact(2)
-            .zip(&inv_weight2)
-            .map(|(q, w)| (q[0] * q[0] + q[1] * q[1]) * w)
-            .fold(0.0, f64::max);
+        residual2 = residual_squared(&grad, &inv_weight2);
         if residual2 <= tol2 {
             break;
         }
@@ -129,11 +125,7 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &FireSettings) -> FireOutcome {
     if residual2 > tol2 {
         // Out of steps: the residual of where the last step landed.
         e.gradient_plain(&u, &mut grad);
-        residual2 = grad
-            .chunks_exact(2)
-            .zip(&inv_weight2)
-            .map(|(q, w)| (q[0] * q[0] + q[1] * q[1]) * w)
-            .fold(0.0, f64::max);
+        residual2 = residual_squared(&grad, &inv_weight2);
     }
     let residual = residual2.sqrt();
     FireOutcome {
@@ -142,4 +134,12 @@ pub fn minimise(e: &Energy, u0: Vec<f64>, s: &FireSettings) -> FireOutcome {
         steps,
         restarts,
     }
+}
+
+/// Largest per-disk `|grad_i|^2 / (m_i g)^2`.
+fn residual_squared(grad: &[f64], inv_weight2: &[f64]) -> f64 {
+    grad.chunks_exact(2)
+        .zip(inv_weight2)
+        .map(|(q, w)| (q[0] * q[0] + q[1] * q[1]) * w)
+        .fold(0.0, f64::max)
 }
