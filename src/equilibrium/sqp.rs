@@ -218,6 +218,12 @@ fn usable(s: SolverStatus) -> bool {
     )
 }
 
+/// Residual below which the QPs' active set is polished by Newton steps
+/// on it. From FIRE's end (1e-3) on the 1000-disk stage-1 bed the trust
+/// region collapsed and the QPs crept to 1.1e-4 in 500 steps; one polish
+/// step from there reaches 5e-12 (it was 1e-4).
+const POLISH_BELOW: f64 = 2e-3;
+
 /// Solves the contact model by sequential QPs.
 pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let mut e = Energy::contact(bed);
@@ -246,7 +252,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             status = Status::Converged;
             break;
         }
-        if res < 1e-6 && outer > 0 && radius < 1e-9 * rmin {
+        if res < POLISH_BELOW && outer > 0 && radius < 1e-9 * rmin {
             // The QP has stopped improving: polish below.
             break;
         }
@@ -277,7 +283,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             rejected += 1;
             radius *= 0.25;
             if radius < 1e-14 * rmin {
-                if res >= 1e-4 {
+                if res >= POLISH_BELOW {
                     failure = Some("trust region collapsed".into());
                     status = Status::NumericalFailure;
                 }
@@ -292,7 +298,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // Hessian of the springs the QP compressed) for a few steps while the
     // residual falls. Reported as `polish_steps`.
     let mut polish_steps = 0;
-    if status != Status::Converged && res < 1e-4 {
+    if status != Status::Converged && res < POLISH_BELOW {
         let mut fac = Factoriser::default();
         for _ in 0..10 {
             if res <= target {
