@@ -606,26 +606,3 @@ fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_con
         assert!(eq.contacts.iter().all(|c| c.force == 0.0));
     }
 }
-
-/// Timing by hand: `N=10000 cargo test --release --test frictional -- --ignored --nocapture timing`.
-#[test]
-#[ignore = "timing, run by hand"]
-fn timing_of_the_default_route_on_a_stage1_bed() {
-    let n: usize = std::env::var("N")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(1000);
-    let b = stage1_bed(n, 1);
-    let t = std::time::Instant::now();
-    let eq = solve(&b, SolverKind::Admm);
-    let dt = t.elapsed().as_secs_f64();
-    println!(
-        "N {n}: {:?} in {dt:.3} s, residual {:.2e}, iterations {}, outer {}, friction-limit share {}, open share {}",
-        eq.status,
-        residual(&b, &eq),
-        eq.iterations,
-        eq.diagnostics["outer_iterations"],
-        eq.diagnostics["friction_limit_share"],
-        eq.diagnostics["open_share"],
-    );
-}
