@@ -25,9 +25,8 @@
 
 use serde_json::json;
 
-use super::contact::{FIRE_MAX_STEPS, FIRE_TOL, finish, newton_settings};
+use super::contact::{FireLog, finish, newton_settings};
 use super::energy::Energy;
-use super::fire::{self, FireSettings};
 use super::newton::{self, inertia};
 use super::{Equilibrium, EquilibriumSettings, SolverKind, Status};
 use crate::bed::{Bed, Model};
@@ -63,17 +62,11 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
             // 200-disk packing of Fig. 5, 10 multistart starts: 10 converge
             // in 16 s, against 2 in 38 s with Newton alone). A start already
             // within FIRE's tolerance takes no FIRE step.
-            let fire = FireSettings {
-                tol: FIRE_TOL,
-                max_steps: FIRE_MAX_STEPS,
-            };
-            let relaxed = fire::minimise(&e, vec![0.0; 2 * n], &fire);
-            let mut u0 = relaxed.u;
-            e.fold(&mut u0);
+            let mut fire = FireLog::default();
+            let u0 = fire.stage(&e, vec![0.0; 2 * n]);
             let out = newton::minimise(&e, u0, &ns);
             let mut d = out.diagnostics(&ns);
-            d.insert("fire_steps".into(), json!(relaxed.steps));
-            d.insert("fire_residual".into(), json!(relaxed.residual));
+            fire.record(&mut d);
             let d = serde_json::Value::Object(d);
             (out.u, out.status, out.iterations, d)
         }
@@ -95,20 +88,10 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
             obj.insert("stage1_inertia_error".into(), json!(msg));
         }
     }
-    let modes = match inertia(2 * n, &trip, ZERO_TOL * e.k) {
-        Ok(i) => {
-            obj.insert("hessian_negative".into(), json!(i.negative));
-            obj.insert("hessian_zero".into(), json!(i.zero));
-            obj.insert("inertia_method".into(), json!(i.method));
-            i.negative + i.zero
-        }
-        Err(msg) => {
-            // A failed factorisation at the result is itself a sign of a
-            // singular Hessian; say so rather than guess a count.
-            obj.insert("inertia_error".into(), json!(msg));
-            1
-        }
-    };
+    // A failed factorisation at the result is itself a sign of a singular
+    // Hessian: counted as one mode rather than a guessed count.
+    let modes = newton::record_inertia(obj, 2 * n, &trip, ZERO_TOL * e.k)
+        .map_or(1, |i| i.negative + i.zero);
     obj.insert("zero_tol_over_k_n".into(), json!(ZERO_TOL));
     let overlaps = e.unbonded_overlaps(&u);
     let deepest = overlaps

@@ -78,7 +78,7 @@ const STAGE_TOL: f64 = 1e-3;
 /// Residual FIRE relaxes each stage to before Newton (a softened stage is
 /// then done): measured on the 1000-disk stage-1 bed of seed 1, Newton
 /// needs 2 iterations after it at `k_n`.
-pub(crate) const FIRE_TOL: f64 = 1e-3;
+const FIRE_TOL: f64 = 1e-3;
 /// Deepest overlap (over the smallest radius) above which a start is far
 /// from any equilibrium and is relaxed like a stage-1 bed.
 const FAR_OVERLAP: f64 = 1e-2;
@@ -86,7 +86,7 @@ const FAR_OVERLAP: f64 = 1e-2;
 /// Measured at 1e4 disks: with 2e5 the third stage stopped at residual 7.8
 /// and Newton needed 1121 iterations there (490 s in all); uncapped, FIRE
 /// took 376 981 steps and Newton 2 iterations at the end (324 s).
-pub(crate) const FIRE_MAX_STEPS: usize = 2_000_000;
+const FIRE_MAX_STEPS: usize = 2_000_000;
 
 /// First stiffness of the continuation: soft enough that the deepest
 /// overlap is ~1 % of a mean radius (estimated from the weight of one
@@ -118,9 +118,10 @@ fn needs_softening(e: &Energy) -> bool {
     deepest <= 1e-9 * rmin || deepest > FAR_OVERLAP * rmin
 }
 
-/// FIRE's part of the continuation: what it did, stage by stage.
+/// FIRE's part of a relaxation (the contact model's continuation, the
+/// bonded model's start): what it did, stage by stage.
 #[derive(Default)]
-struct FireLog {
+pub(crate) struct FireLog {
     steps: usize,
     restarts: usize,
     stages: Vec<serde_json::Value>,
@@ -128,7 +129,7 @@ struct FireLog {
 
 impl FireLog {
     /// Relaxes `u` by FIRE at the current stiffness `e.k` to `FIRE_TOL`.
-    fn stage(&mut self, e: &Energy, u: Vec<f64>) -> Vec<f64> {
+    pub(crate) fn stage(&mut self, e: &Energy, u: Vec<f64>) -> Vec<f64> {
         let fire = FireSettings {
             tol: FIRE_TOL,
             max_steps: FIRE_MAX_STEPS,
@@ -146,7 +147,8 @@ impl FireLog {
         u
     }
 
-    fn record(self, diag: &mut serde_json::Map<String, serde_json::Value>) {
+    /// Writes `fire_steps`, `fire_restarts` and the per-stage `stages`.
+    pub(crate) fn record(self, diag: &mut serde_json::Map<String, serde_json::Value>) {
         diag.insert("fire_steps".into(), json!(self.steps));
         diag.insert("fire_restarts".into(), json!(self.restarts));
         diag.insert("stages".into(), json!(self.stages));
@@ -334,21 +336,13 @@ pub(crate) fn finish(
             "disks_under_two_contacts".into(),
             json!(count.iter().filter(|&&c| c < 2).count()),
         );
-        if model == Model::Contact && !obj.contains_key("hessian_zero") {
+        if model == Model::Contact {
             // Whether the result is a strict minimum (what `multistart`
             // reports): a disk held by nothing sideways (on the floor
             // alone) or a rattler leaves zero eigenvalues, an unstable
-            // stationary point negative ones.
-            match newton::inertia(2 * n, &e.hessian(u, true), super::bonded::ZERO_TOL * e.k) {
-                Ok(i) => {
-                    obj.insert("hessian_negative".into(), json!(i.negative));
-                    obj.insert("hessian_zero".into(), json!(i.zero));
-                    obj.insert("inertia_method".into(), json!(i.method));
-                }
-                Err(msg) => {
-                    obj.insert("inertia_error".into(), json!(msg));
-                }
-            }
+            // stationary point negative ones. (`bonded` records its own.)
+            let tol = super::bonded::ZERO_TOL * e.k;
+            newton::record_inertia(obj, 2 * n, &e.hessian(u, true), tol);
         }
     }
     assemble(

@@ -699,6 +699,29 @@ pub fn inertia(n: usize, trip: &[(usize, usize, f64)], tol: f64) -> Result<Inert
     })
 }
 
+/// [`inertia`] of the Hessian `trip` written into `diag` (`hessian_negative`,
+/// `hessian_zero`, `inertia_method`, or `inertia_error` when it could not
+/// be computed), and returned.
+pub fn record_inertia(
+    diag: &mut serde_json::Map<String, serde_json::Value>,
+    n: usize,
+    trip: &[(usize, usize, f64)],
+    tol: f64,
+) -> Option<Inertia> {
+    match inertia(n, trip, tol) {
+        Ok(i) => {
+            diag.insert("hessian_negative".into(), i.negative.into());
+            diag.insert("hessian_zero".into(), i.zero.into());
+            diag.insert("inertia_method".into(), i.method.into());
+            Some(i)
+        }
+        Err(msg) => {
+            diag.insert("inertia_error".into(), msg.into());
+            None
+        }
+    }
+}
+
 /// Number of negative pivots of an unpivoted sparse `LDL^T` of `a` (lower triangle).
 fn negative_pivots(a: &SparseColMat<usize, f64>) -> Result<usize, String> {
     use faer::Par;
