@@ -121,7 +121,7 @@ use admm::{AdmmState, AdmmStop};
 use anderson::Anderson;
 use factor::{Class, NonAssociated, Stiffness};
 use network::{Link, Other};
-use problem::{Polished, Problem};
+use problem::{PolishOptions, Polished, Problem};
 
 /// Near pairs with a stage-1 gap below this fraction of the smaller radius
 /// enter as potential contacts from the start; pairs that overlap later are
@@ -567,9 +567,17 @@ impl<'a> Solve<'a> {
                 }
                 Step::Failed(_, why) => return Err(why),
             };
+            let mu = self.bed.material.mu;
             for (c, fc) in self.force.iter_mut().enumerate() {
-                *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
-                overlap[c] = fc[0].max(0.0) / self.bed.material.k_n;
+                // The polish keeps a class whose trial force is off its
+                // cone by round-off only (degenerate contacts would flip
+                // otherwise), so its force may exceed the cone by as much
+                // (measured: 2e-21 N of friction on an idle wall contact
+                // when the refinement ran on the previous round's factor).
+                let f_n = (pol.f[2 * c] * self.weight).max(0.0);
+                let f_t = (pol.f[2 * c + 1] * self.weight).clamp(-mu * f_n, mu * f_n);
+                *fc = [f_n, f_t];
+                overlap[c] = f_n / self.bed.material.k_n;
             }
             self.classes = Some(pol.classes);
             if let Err(k) = tree.place(self.bed, &overlap, &mut self.u) {
@@ -711,7 +719,8 @@ impl<'a> Solve<'a> {
                 Err(e) => return Some(Err(e)),
             };
             let mut na = NonAssociated::new(stiff, &p.op);
-            let pol = match problem::polish(p, &mut na, classes.clone(), 3, 1e-3 * tol, false) {
+            let pol = match problem::polish(p, &mut na, classes.clone(), opts(3, 1e-3 * tol, false))
+            {
                 Ok(pol) => pol,
                 Err(e) => return Some(Err(e)),
             };
@@ -736,10 +745,21 @@ impl<'a> Solve<'a> {
         // After a failure, only the quick settles are worth waiting for
         // (measured at 1e4 disks: 2-3 rounds for 83 of the 95 that settled).
         let rounds = if self.warm_failed { 3 } else { WARM_ROUNDS };
-        let pol = match self
-            .stiffness(p)
-            .and_then(|s| problem::polish(p, s, classes, rounds, 1e-3 * tol, true))
-        {
+        // In the support-tree route consecutive rounds differ by the
+        // geometry alone (displacements ~5e-3 r at 1e3 disks) and only the
+        // forces are kept, so the last factorisation serves.
+        let reuse = self.pure_forces;
+        let pol = match self.stiffness(p).and_then(|s| {
+            problem::polish(
+                p,
+                s,
+                classes,
+                PolishOptions {
+                    reuse,
+                    ..opts(rounds, 1e-3 * tol, true)
+                },
+            )
+        }) {
             Ok(pol) => pol,
             Err(e) => return Some(Err(e)),
         };
@@ -783,7 +803,7 @@ impl<'a> Solve<'a> {
                 let tol = self.tol;
                 let pol = match self
                     .stiffness(p)
-                    .and_then(|s| problem::polish(p, s, classes, 30, 1e-3 * tol, true))
+                    .and_then(|s| problem::polish(p, s, classes, opts(30, 1e-3 * tol, true)))
                 {
                     Ok(pol) => pol,
                     Err(e) => return Step::Failed(Status::NumericalFailure, e),
@@ -883,7 +903,12 @@ impl<'a> Solve<'a> {
         // Where an inexact step will do, a polish that has not settled in a
         // few rounds is not going to (measured at 1e4 disks: 2-4 rounds
         // when it does, the cap of 10 when not, 0.7 s wasted).
-        let pol = match problem::polish(p, stiff, sol.classes.clone(), rounds, 1e-3 * tol, true) {
+        let pol = match problem::polish(
+            p,
+            stiff,
+            sol.classes.clone(),
+            opts(rounds, 1e-3 * tol, true),
+        ) {
             Ok(pol) => pol,
             Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
         };
@@ -1037,7 +1062,7 @@ impl<'a> Solve<'a> {
             };
             let stiff = self.stiff.as_mut().expect("built above");
             k0_ready = false;
-            let pol = match problem::polish(p, stiff, classes, 30, 1e-3 * tol, true) {
+            let pol = match problem::polish(p, stiff, classes, opts(30, 1e-3 * tol, true)) {
                 Ok(pol) => pol,
                 Err(e) => return Step::Failed(Status::NumericalFailure, e),
             };
@@ -1267,6 +1292,16 @@ fn effective_g(bed: &Bed) -> f64 {
 }
 
 /// Steps since the smallest residual of `history` (0: the last is the smallest).
+/// Polish options that factorise every round.
+fn opts(max_rounds: usize, target: f64, strict: bool) -> PolishOptions {
+    PolishOptions {
+        max_rounds,
+        target,
+        strict,
+        reuse: false,
+    }
+}
+
 fn since_best(history: &[f64]) -> usize {
     // The first of equal minima, as the residuals are finite.
     let best = history

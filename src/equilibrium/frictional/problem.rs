@@ -119,7 +119,8 @@ pub(crate) struct Polished {
     pub delta: Vec<f64>,
     /// Final classes.
     pub classes: Vec<Class>,
-    /// Active-set rounds (one factorisation each).
+    /// Active-set rounds (one factorisation each, but a first round that
+    /// reused the previous factorisation).
     pub rounds: usize,
     /// Whether the classes are consistent with the cones (an exact KKT point).
     pub converged: bool,
@@ -133,6 +134,71 @@ pub(crate) struct Polished {
 
 /// Relative size of the diagonal shift that keeps zero-energy modes factorable.
 const REL_SHIFT: f64 = 1e-12;
+/// A round counts as balanced at this multiple of its target: the
+/// refinement stops at the solve's round-off floor (~1e-11 at 1e3 disks,
+/// ~3e-10 at 1e4), above the target of 1e-3 of the tolerance.
+const BALANCED: f64 = 500.0;
+/// Refinement steps of a round on its own factorisation.
+const REFINE_STEPS: usize = 12;
+/// Refinement steps of a first round on a reused factorisation.
+const REUSE_STEPS: usize = 20;
+
+/// How the polish runs.
+#[derive(Clone, Copy)]
+pub(crate) struct PolishOptions {
+    /// Active-set rounds allowed.
+    pub max_rounds: usize,
+    /// Balance residual (scaled, per disk) each round refines to.
+    pub target: f64,
+    /// Associated (the convex program) or non-associated sliding.
+    pub strict: bool,
+    /// The reduced system's current factorisation is of a matrix close to
+    /// the first round's (the same classes at a nearby geometry), so the
+    /// first round refines on it and factorises only if that does not
+    /// balance. Measured on the default 1e3-disk bed: a factorisation costs
+    /// ~5 triangular solves, and on the previous tree round's factor the
+    /// refinement balances in 3-4 (the interior point's last factor is no
+    /// such matrix: its refinement stalled at 1e-2).
+    pub reuse: bool,
+}
+
+/// Refines `delta` from zero on the current factorisation until the balance
+/// residual reaches `target` or stops falling by half a step; returns it.
+#[allow(clippy::too_many_arguments)]
+fn refine(
+    p: &Problem,
+    stiff: &mut dyn Reduced,
+    classes: &[Class],
+    associated: bool,
+    target: f64,
+    steps: usize,
+    delta: &mut [f64],
+    g: &mut [f64],
+    f: &mut [f64],
+    r: &mut [f64],
+) -> f64 {
+    delta.iter_mut().for_each(|v| *v = 0.0);
+    g.iter_mut().for_each(|v| *v = 0.0);
+    p.forces(classes, g, f, associated);
+    let mut residual = p.balance_residual(f, r);
+    let mut best = f64::INFINITY;
+    for _ in 0..steps {
+        if residual <= target || residual > 0.5 * best {
+            break;
+        }
+        best = best.min(residual);
+        // K d = -(b - B f): the change of B f(delta) is -K d.
+        r.iter_mut().for_each(|v| *v = -*v);
+        stiff.solve(r);
+        for (d, s) in delta.iter_mut().zip(r.iter()) {
+            *d += s;
+        }
+        p.op.apply_t(delta, g);
+        p.forces(classes, g, f, associated);
+        residual = p.balance_residual(f, r);
+    }
+    residual
+}
 
 /// Solves the equality-constrained problem of fixed classes exactly
 /// (refined), checks the cones and complementarity through the projection
@@ -146,10 +212,14 @@ pub(crate) fn polish(
     p: &Problem,
     stiff: &mut dyn Reduced,
     mut classes: Vec<Class>,
-    max_rounds: usize,
-    target: f64,
-    strict: bool,
+    opts: PolishOptions,
 ) -> Result<Polished, String> {
+    let PolishOptions {
+        max_rounds,
+        target,
+        strict,
+        reuse,
+    } = opts;
     // Strict rounds solve the convex program (associated); the others are
     // the non-associated re-linearisation steps.
     let associated = strict;
@@ -159,30 +229,41 @@ pub(crate) fn polish(
     let mut r = vec![0.0; nd];
     let mut delta = vec![0.0; nd];
     let mut rounds = 0;
-    let mut residual;
+    let mut residual = f64::INFINITY;
     let mut prev_sets: Vec<Vec<Class>> = Vec::new();
     loop {
         rounds += 1;
-        stiff.factor_classes(&p.op, &classes, p.mu, p.kappa, REL_SHIFT)?;
-        delta.iter_mut().for_each(|v| *v = 0.0);
-        g.iter_mut().for_each(|v| *v = 0.0);
-        p.forces(&classes, &g, &mut f, associated);
-        residual = p.balance_residual(&f, &mut r);
-        let mut best = f64::INFINITY;
-        for _ in 0..12 {
-            if residual <= target || residual > 0.5 * best {
-                break;
-            }
-            best = best.min(residual);
-            // K d = -(b - B f): the change of B f(delta) is -K d.
-            r.iter_mut().for_each(|v| *v = -*v);
-            stiff.solve(&mut r);
-            for (d, s) in delta.iter_mut().zip(&r) {
-                *d += s;
-            }
-            p.op.apply_t(&delta, &mut g);
-            p.forces(&classes, &g, &mut f, associated);
-            residual = p.balance_residual(&f, &mut r);
+        // A reused factorisation serves the first round only if its
+        // refinement reaches the target; otherwise the round factorises.
+        let reused = rounds == 1 && reuse && {
+            residual = refine(
+                p,
+                stiff,
+                &classes,
+                associated,
+                target,
+                REUSE_STEPS,
+                &mut delta,
+                &mut g,
+                &mut f,
+                &mut r,
+            );
+            residual <= BALANCED * target
+        };
+        if !reused {
+            stiff.factor_classes(&p.op, &classes, p.mu, p.kappa, REL_SHIFT)?;
+            residual = refine(
+                p,
+                stiff,
+                &classes,
+                associated,
+                target,
+                REFINE_STEPS,
+                &mut delta,
+                &mut g,
+                &mut f,
+                &mut r,
+            );
         }
         // Complementarity: each contact's force must be the cone projection
         // of its trial force. Contacts that differ only by round-off keep
@@ -228,9 +309,8 @@ pub(crate) fn polish(
         }
         // The class set must also be able to carry the load (a set that
         // leaves a disk unsupported has no balanced solution).
-        // Balanced well inside the caller's tolerance (target is 1e-3 of
-        // it; at 1e4 disks the refinement stalls near 3e-10).
-        let balanced = residual <= 500.0 * target;
+        // Balanced well inside the caller's tolerance.
+        let balanced = residual <= BALANCED * target;
         if !changed {
             return Ok(Polished {
                 f,
