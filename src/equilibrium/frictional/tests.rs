@@ -355,3 +355,54 @@ fn the_interior_point_converges_on_a_polydisperse_bed() {
         sol.iterations
     );
 }
+
+/// A polish that reuses the factorisation of the same classes at a nearby
+/// geometry (the support tree's later rounds) reaches the forces of a
+/// polish that factorises, without factorising.
+#[test]
+fn a_polish_on_the_previous_geometrys_factor_gives_the_fresh_polishs_forces() {
+    use super::problem::{PolishOptions, polish};
+    use super::{IPM_EPS, IPM_MAX_ITER, Solve, SolverKind, factor::Stiffness, ipm};
+    use rand::{RngExt, SeedableRng};
+    let bed = stage1_bed(300);
+    let settings = crate::equilibrium::EquilibriumSettings::default();
+    let mut solve = Solve::new(&bed, &settings, SolverKind::Admm, 0.0);
+    solve.links.retain(|l| !l.potential);
+    solve.pure_forces = true;
+    let opts = |reuse| PolishOptions {
+        max_rounds: 10,
+        target: 1e-12,
+        strict: true,
+        reuse,
+    };
+    let p0 = solve.linearise();
+    let mut stiff = Stiffness::new(&p0.op).expect("pattern");
+    let sol = ipm::solve(&p0, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("factorable");
+    let first = polish(&p0, &mut stiff, sol.classes, opts(false)).expect("factorable");
+    assert!(first.converged);
+    // Displacements of 1e-7 r, the size of the change between later rounds.
+    let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+    for (u, d) in solve.u.iter_mut().zip(&bed.disks) {
+        *u = [
+            rng.random_range(-1e-7..1e-7) * d.r,
+            rng.random_range(-1e-7..1e-7) * d.r,
+        ];
+    }
+    let p1 = solve.linearise();
+    let before = stiff.factorisations;
+    let reused = polish(&p1, &mut stiff, first.classes.clone(), opts(true)).expect("factorable");
+    assert_eq!(stiff.factorisations, before, "the reused round factorised");
+    let fresh = polish(&p1, &mut stiff, first.classes, opts(false)).expect("factorable");
+    assert!(reused.converged && fresh.converged);
+    let fmax = fresh.f.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+    let diff = reused
+        .f
+        .iter()
+        .zip(&fresh.f)
+        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    assert!(
+        diff <= 1e-9 * fmax,
+        "forces differ by {:e} of the largest",
+        diff / fmax
+    );
+}
