@@ -547,3 +547,34 @@ fn the_rigid_limit_carries_i_m_g_down_a_column() {
         .collect();
     assert!(close(floor[0].force, n as f64 * w, 1e-7));
 }
+
+/// The rigid limit of a stage-1 bed: FIRE settles the soft bed, the LPs
+/// remove its overlaps (~1e-5 r). Converged, verified, nothing penetrating
+/// beyond 1e-9 r, and its centre of mass above the contact model's, by
+/// less than 1e-3 r (the same rearrangement; the two equilibria differ by up to
+/// ~1e-2 r along the bed's soft modes). Before the FIRE start the
+/// 1000-disk bed ended at the 500-step cap.
+#[test]
+fn the_rigid_limit_of_a_1000_disk_stage1_bed_is_the_settled_soft_bed_without_overlaps() {
+    let b = stage1_bed(1000, 1);
+    let rigid = relax(&b, Model::Rigid, SolverKind::Qp);
+    assert_verifies(&b, &rigid, Model::Rigid);
+    let pen = rigid.diagnostics["max_penetration_over_r"]
+        .as_f64()
+        .unwrap();
+    assert!(pen <= 1e-9, "penetration {pen:e} r");
+    let soft = relax(&b, Model::Contact, SolverKind::Newton);
+    let mass: f64 = b.disks.iter().map(|d| d.m).sum();
+    let rmean = b.disks.iter().map(|d| d.r).sum::<f64>() / b.disks.len() as f64;
+    let height = |eq: &Equilibrium| -> f64 {
+        b.disks
+            .iter()
+            .zip(&eq.positions)
+            .map(|(d, p)| d.m * p[1])
+            .sum::<f64>()
+            / mass
+    };
+    let dh = (height(&rigid) - height(&soft)) / rmean;
+    // Measured: 6.4e-4 r higher (the soft bed's overlaps, summed up a column).
+    assert!(dh > 0.0 && dh <= 1e-3, "centres of mass differ by {dh:e} r");
+}

@@ -356,7 +356,13 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
 /// Solves the rigid (non-penetrating, frictionless) limit by sequential LPs
 /// with a proximal term, then polishes the forces (see the module doc).
 pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
-    let e = Energy::contact(bed);
+    let mut e = Energy::contact(bed);
+    // The rearrangement of a stage-1 bed (radii) by FIRE on the soft bed at
+    // `k_n`, as for the contact model: its overlaps (~1e-5 r) are what the
+    // LPs then remove. From the stage-1 positions the LPs' trust region
+    // (0.05 r a step) crept through the fall: measured at 1000 disks, the
+    // 500-step cap at residual 1.0 in 59 s.
+    let (u0, fire) = super::contact::fire_start(bed, &mut e);
     let n = bed.disks.len();
     let g = if e.g > 0.0 { e.g } else { 1.0 };
     let mean_m = e.m.iter().sum::<f64>() / n as f64;
@@ -366,7 +372,7 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let radius_max = 0.05 * rmin;
     let mut radius = radius_max;
     let max_outer = settings.max_iter.unwrap_or(500);
-    let mut u = vec![0.0; 2 * n];
+    let mut u = u0;
     let (mut outer, mut ip_iterations) = (0, 0u64);
     let mut status = Status::MaxIterations;
     let mut failure = None;
@@ -406,7 +412,13 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
                 / fmax.max(f64::MIN_POSITIVE);
             let ok = res <= 0.25 * settings.tol && lam.iter().all(|l| *l >= 0.0);
             polished = Some((ts, lam, res));
-            if ok && step <= 1e-10 * rmin {
+            // Done when the listed forces balance and nothing penetrates
+            // beyond round-off: a KKT point. Waiting for the steps to stop
+            // as well does not end on beds of ~1e3 disks, where the LPs at
+            // a balanced point go on moving disks back and forth by
+            // 1e-9-1e-6 r (Clarabel's accuracy on degenerate rows; measured:
+            // 2e-8 r net over nine steps, the 500-step cap in 173 s).
+            if ok && (step <= 1e-10 * rmin || penetration(&e, &u) <= RIGID_OVERLAP) {
                 status = Status::Converged;
                 break;
             }
@@ -444,13 +456,8 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         }
     }
     // Penetration anywhere (not only among the active pairs).
-    let (pairs, walls) = e.loaded_terms(&u);
-    let max_penetration = pairs
-        .iter()
-        .map(|p| p.2 / e.r[p.0].min(e.r[p.1]))
-        .chain(walls.iter().map(|w| w.2 / e.r[w.0]))
-        .fold(0.0, f64::max);
-    let diag = json!({
+    let max_penetration = penetration(&e, &u);
+    let mut diag = json!({
         "outer_steps": outer,
         "interior_point_iterations": ip_iterations,
         "force_meaning": "least-squares balance forces on the QP's active set at the final positions (N)",
@@ -459,6 +466,9 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         "max_penetration_over_r": max_penetration,
         "failure": failure,
     });
+    if let Some(obj) = diag.as_object_mut() {
+        obj.extend(fire);
+    }
     assemble(
         bed,
         Model::Rigid,
@@ -476,6 +486,22 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         },
     )
 }
+
+/// Deepest penetration (over the smaller radius) a rigid bed may end with.
+const RIGID_OVERLAP: f64 = 1e-9;
+
+/// Deepest penetration at `u`, over the smaller radius of the pair.
+fn penetration(e: &Energy, u: &[f64]) -> f64 {
+    let (pairs, walls) = e.loaded_terms(u);
+    pairs
+        .iter()
+        .map(|p| p.2 / e.r[p.0].min(e.r[p.1]))
+        .chain(walls.iter().map(|w| w.2 / e.r[w.0]))
+        .fold(0.0, f64::max)
+}
+
+/// Refinement steps of the rigid polish's least-squares solve at most.
+const POLISH_REFINE_STEPS: usize = 8;
 
 /// Forces on `active` that balance every disk at `u` (weighted least squares,
 /// rows scaled by each disk's weight). Returns the terms re-linearised at `u`,
@@ -540,29 +566,46 @@ fn polish(e: &Energy, u: &[f64], active: &[(Term, f64)]) -> Option<(Vec<Term>, V
         .iter()
         .map(|col| col.iter().map(|&(r, v)| v * rhs[r]).sum())
         .collect();
-    Factoriser::default().solve(m, &trip, &mut lam).ok()?;
-    // One step of iterative refinement against the regularisation.
-    let mut resid = rhs.clone();
-    for (c, col) in cols.iter().enumerate() {
-        for &(r, v) in col {
-            resid[r] -= v * lam[c];
+    let mut factor = Factoriser::default();
+    factor.factor(m, &trip).ok()?;
+    factor.solve_factored(&mut lam);
+    // Iterative refinement against the regularisation and the normal
+    // equations' squared condition, until the residual stops falling by
+    // half (measured on a 1000-disk bed: one step left 5.7e-10 of a large
+    // disk's weight, above the 2.5e-10 the solve needs; more reach ~1e-14).
+    let residual_of = |lam: &[f64], resid: &mut Vec<f64>| -> f64 {
+        resid.copy_from_slice(&rhs);
+        for (c, col) in cols.iter().enumerate() {
+            for &(r, v) in col {
+                resid[r] -= v * lam[c];
+            }
+        }
+        resid
+            .chunks_exact(2)
+            .map(|v| v[0].hypot(v[1]))
+            .fold(0.0, f64::max)
+    };
+    let mut resid = vec![0.0; 2 * n];
+    let mut res = residual_of(&lam, &mut resid);
+    for _ in 0..POLISH_REFINE_STEPS {
+        let mut corr: Vec<f64> = cols
+            .iter()
+            .map(|col| col.iter().map(|&(r, v)| v * resid[r]).sum())
+            .collect();
+        factor.solve_factored(&mut corr);
+        let next: Vec<f64> = lam.iter().zip(&corr).map(|(l, c)| l + c).collect();
+        let mut next_resid = vec![0.0; 2 * n];
+        let next_res = residual_of(&next, &mut next_resid);
+        if next_res >= res {
+            break;
+        }
+        let falling = next_res < 0.5 * res;
+        lam = next;
+        resid = next_resid;
+        res = next_res;
+        if !falling {
+            break;
         }
     }
-    let mut corr: Vec<f64> = cols
-        .iter()
-        .map(|col| col.iter().map(|&(r, v)| v * resid[r]).sum())
-        .collect();
-    Factoriser::default().solve(m, &trip, &mut corr).ok()?;
-    lam.iter_mut().zip(&corr).for_each(|(l, c)| *l += c);
-    let mut resid = rhs;
-    for (c, col) in cols.iter().enumerate() {
-        for &(r, v) in col {
-            resid[r] -= v * lam[c];
-        }
-    }
-    let res = resid
-        .chunks_exact(2)
-        .map(|v| v[0].hypot(v[1]))
-        .fold(0.0, f64::max);
     Some((ts, lam, res))
 }
