@@ -218,6 +218,14 @@ fn usable(s: SolverStatus) -> bool {
     )
 }
 
+/// Whether a QP's step is finite and within ten times its trust region (a
+/// solved QP keeps to it). An iterate Clarabel gave up on can be far
+/// outside: accepted, one at 1e4 disks moved disks off the grid and the
+/// neighbour search panicked.
+fn sane_step(du: &[f64], radius: f64) -> bool {
+    du.iter().all(|v| v.is_finite() && v.abs() <= 10.0 * radius)
+}
+
 /// Residual below which a stalled QP loop stops (collapsed trust region;
 /// was 1e-6) and the QPs' active set is polished by Newton steps on it
 /// (was 1e-4). From FIRE's end (1e-3) on the 1000-disk stage-1 bed the
@@ -262,7 +270,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let qp = solve_qp(&e, &t, len, fscale, radius, false);
         ip_iterations += u64::from(qp.iterations);
         last_qp = Some(format!("{:?}", qp.status));
-        if !usable(qp.status) {
+        if !usable(qp.status) || !sane_step(&qp.du, radius) {
             failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
             status = Status::NumericalFailure;
             break;
@@ -383,7 +391,7 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let t = terms(&e, &u, std::f64::consts::SQRT_2 * radius);
         let qp = solve_qp(&e, &t, rmean, fscale, radius, true);
         ip_iterations += u64::from(qp.iterations);
-        if !usable(qp.status) {
+        if !usable(qp.status) || !sane_step(&qp.du, radius) {
             failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
             status = Status::NumericalFailure;
             break;
@@ -608,4 +616,20 @@ fn polish(e: &Energy, u: &[f64], active: &[(Term, f64)]) -> Option<(Vec<Term>, V
         }
     }
     Some((ts, lam, res))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sane_step;
+
+    /// A step with a non-finite entry or far outside its trust region is
+    /// refused (it would carry disks off the neighbour grid).
+    #[test]
+    fn steps_that_are_not_finite_or_leave_the_trust_region_far_behind_are_refused() {
+        assert!(sane_step(&[0.5, -1.0, 1.0], 1.0));
+        assert!(sane_step(&[9.9, 0.0], 1.0));
+        assert!(!sane_step(&[0.0, 10.5], 1.0));
+        assert!(!sane_step(&[f64::NAN, 0.0], 1.0));
+        assert!(!sane_step(&[0.0, f64::NEG_INFINITY], 1.0));
+    }
 }
