@@ -746,8 +746,8 @@ impl<'a> Solve<'a> {
         // (measured at 1e4 disks: 2-3 rounds for 83 of the 95 that settled).
         let rounds = if self.warm_failed { 3 } else { WARM_ROUNDS };
         // In the support-tree route consecutive rounds differ by the
-        // geometry alone (displacements ~5e-3 r at 1e3 disks) and only the
-        // forces are kept, so the last factorisation serves.
+        // geometry alone (from the third round on by ~1e-7 r at 1e3 disks)
+        // and only the forces are kept, so the last factorisation may serve.
         let reuse = self.pure_forces;
         let pol = match self.stiffness(p).and_then(|s| {
             problem::polish(
@@ -1291,7 +1291,6 @@ fn effective_g(bed: &Bed) -> f64 {
     }
 }
 
-/// Steps since the smallest residual of `history` (0: the last is the smallest).
 /// Polish options that factorise every round.
 fn opts(max_rounds: usize, target: f64, strict: bool) -> PolishOptions {
     PolishOptions {
@@ -1302,6 +1301,7 @@ fn opts(max_rounds: usize, target: f64, strict: bool) -> PolishOptions {
     }
 }
 
+/// Steps since the smallest residual of `history` (0: the last is the smallest).
 fn since_best(history: &[f64]) -> usize {
     // The first of equal minima, as the residuals are finite.
     let best = history
