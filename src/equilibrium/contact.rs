@@ -102,6 +102,18 @@ fn start_stiffness(bed: &Bed, k: f64) -> f64 {
     soft.clamp(1e-4 * k, k)
 }
 
+/// The stiffnesses of the continuation: from [`start_stiffness`] up by
+/// `STIFFEN` to `k`, or `k` alone for a start that is not softened.
+fn stiffness_ladder(bed: &Bed, k: f64, softened: bool) -> Vec<f64> {
+    let mut kk = if softened { start_stiffness(bed, k) } else { k };
+    let mut ladder = vec![kk];
+    while kk < k {
+        kk = (kk * STIFFEN).min(k);
+        ladder.push(kk);
+    }
+    ladder
+}
+
 /// Whether a start is relaxed from a softened bed: one without overlaps (a
 /// stage-1 bed) or far from any equilibrium (an overlap of `FAR_OVERLAP`
 /// r, a thousand times those of a settled bed: `multistart`'s perturbed
@@ -168,14 +180,9 @@ pub(crate) fn fire_start(
     let mut fire = FireLog::default();
     if needs_softening(e) {
         let k = e.k;
-        let mut kk = start_stiffness(bed, k);
-        loop {
+        for kk in stiffness_ladder(bed, k, true) {
             e.k = kk;
             u = fire.stage(e, u);
-            if kk >= k {
-                break;
-            }
-            kk = (kk * STIFFEN).min(k);
         }
         e.k = k;
     }
@@ -203,14 +210,15 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // alone left at its 2000-iteration cap converge.
     // Which starts are softened: [`needs_softening`].
     let softened = needs_softening(&e);
-    let mut kk = if softened { start_stiffness(bed, k) } else { k };
+    let ladder = stiffness_ladder(bed, k, softened);
     let mut u = vec![0.0; 2 * bed.disks.len()];
     let (mut iterations, mut stages) = (0usize, 0usize);
     let mut totals = [0usize; 6];
     let mut fire = FireLog::default();
     let out = loop {
+        let kk = ladder[stages];
         e.k = kk;
-        let last = kk >= k;
+        let last = stages + 1 == ladder.len();
         ns.tol = if last { 0.25 * settings.tol } else { STAGE_TOL };
         ns.max_iter = cap.saturating_sub(iterations).max(1);
         if softened {
@@ -241,10 +249,10 @@ fn solve_newton(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             break out;
         }
         u = out.u;
-        kk = (kk * STIFFEN).min(k);
     };
     e.k = k;
-    let status = if e.k == kk {
+    // Stopped before the last stage: not a result at `k_n`.
+    let status = if stages == ladder.len() {
         out.status
     } else {
         Status::MaxIterations
