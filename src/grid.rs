@@ -4,6 +4,18 @@
 
 const NONE: u32 = u32::MAX;
 
+/// Most cells a grid allocates (64 MB of heads). Rows beyond the cap fold into
+/// the top row: clamping is monotone, so two points within one cell side
+/// still land in adjacent rows and every query stays a superset. It keeps a
+/// disk flung to `y = 1e300` by a failed solve, or typed into a bed file,
+/// from asking for an absurd allocation.
+const MAX_CELLS: usize = 1 << 24;
+
+/// The highest row index a grid of `cols` columns uses.
+fn max_row(cols: usize) -> usize {
+    (MAX_CELLS / cols).max(2) - 1
+}
+
 /// A grid of square cells over `[0, width] x [0, inf)` holding disk indices.
 /// Rows are added as disks are inserted higher up.
 #[derive(Debug, Clone)]
@@ -11,6 +23,8 @@ pub struct Grid {
     cell: f64,
     inv_cell: f64,
     cols: usize,
+    /// Highest row index ([`MAX_CELLS`]).
+    top: usize,
     /// First disk of each cell (row-major), `NONE` when empty.
     head: Vec<u32>,
     /// Next disk in the same cell, by disk index.
@@ -25,6 +39,7 @@ impl Grid {
             cell,
             inv_cell: 1.0 / cell,
             cols,
+            top: max_row(cols),
             head: Vec::new(),
             next: Vec::new(),
         }
@@ -51,7 +66,7 @@ impl Grid {
 
     #[inline]
     fn row_of(&self, y: f64) -> usize {
-        (y * self.inv_cell).max(0.0) as usize
+        ((y * self.inv_cell).max(0.0) as usize).min(self.top)
     }
 
     /// Adds disk `k` (indices must be inserted in increasing order) at `(x, y)`.
@@ -112,15 +127,19 @@ pub struct Cell {
 pub struct DiskGrid {
     inv_cell: f64,
     cols: usize,
+    /// Highest row index ([`MAX_CELLS`]).
+    top: usize,
     cells: Vec<Vec<Cell>>,
 }
 
 impl DiskGrid {
     /// An empty grid for a container of `width` with cells of side `cell` (`>= 2 rmax`).
     pub fn new(width: f64, cell: f64) -> Self {
+        let cols = ((width / cell).ceil() as usize).max(1);
         DiskGrid {
             inv_cell: 1.0 / cell,
-            cols: ((width / cell).ceil() as usize).max(1),
+            cols,
+            top: max_row(cols),
             cells: Vec::new(),
         }
     }
@@ -138,7 +157,7 @@ impl DiskGrid {
     fn cell_of(&self, x: f64, y: f64) -> (usize, usize) {
         (
             ((x * self.inv_cell).max(0.0) as usize).min(self.cols - 1),
-            (y * self.inv_cell).max(0.0) as usize,
+            ((y * self.inv_cell).max(0.0) as usize).min(self.top),
         )
     }
 
@@ -313,6 +332,9 @@ impl DiskSlotGrid {
     }
 
     /// Row of `y` (0 below the floor; may lie above the allocated rows).
+    /// Not capped like the other grids' rows: stage 1 only places disks on
+    /// supports inside the bed, and the clamp cost 3 % of stage 1 (median of
+    /// 7 at 2e5 disks, 0.0786 -> 0.0808 s).
     #[inline]
     fn row_of(&self, y: f64) -> usize {
         ((y * self.inv_cell) as i64).max(0) as usize
@@ -457,5 +479,33 @@ mod tests {
             hits > 100 && hits < 2900,
             "{hits} hits: the test must see both outcomes"
         );
+    }
+
+    /// Points far above the bed fold into the top row: no allocation beyond
+    /// the cap, and neighbours up there still find each other.
+    #[test]
+    fn grids_cap_their_rows_and_still_find_far_neighbours() {
+        let (width, cell) = (1.0, 0.01);
+        let xy = [
+            [0.5, 0.005],
+            [0.5, 1e300],
+            [0.505, 1e300],
+            [0.5, 1e17],
+            [0.1, 1e17],
+        ];
+        let grid = Grid::from_points(width, cell, xy);
+        assert!(grid.head.len() <= MAX_CELLS);
+        let mut near = Vec::new();
+        grid.for_each_near(0.5, 1e300, |k| near.push(k));
+        near.sort_unstable();
+        // A superset: the folded disks share the top row, and the query
+        // must see both close ones.
+        assert!(near.contains(&1) && near.contains(&2) && !near.contains(&0));
+
+        let dg = DiskGrid::from_disks(width, cell, xy.map(|[x, y]| [x, y, 0.004]));
+        assert!(dg.cells.len() <= MAX_CELLS);
+        let mut found = Vec::new();
+        dg.for_each_within(0.5, 1e300, cell, |c| found.push(c.k));
+        assert!(found.contains(&1) && found.contains(&2) && !found.contains(&0));
     }
 }

@@ -459,6 +459,20 @@ fn verify_finds_a_tampered_bed() {
         line.starts_with("violation:") && line.trim_end().lines().count() == 1,
         "{line}"
     );
+
+    // A disk typed (or flung by a failed solve) far above the container is
+    // a violation, not a panic of the neighbour grid.
+    let mut bed = granpack::io::read_bed(&dir.join("bed.json")).unwrap();
+    bed.disks[3].y = 1e300;
+    granpack::io::write_bed(&bed, &dir.join("far.json")).unwrap();
+    let v = granpack(&dir, &["verify", "far.json"]);
+    assert_eq!(
+        v.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&v.stderr)
+    );
+    assert!(String::from_utf8_lossy(&v.stdout).starts_with("violation:"));
 }
 
 #[test]
