@@ -591,6 +591,22 @@ fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
     assert_verifies(&b, &eq);
 }
 
+/// Table 2's bernoulli run 19: rows of light disks on the floor beside
+/// heavy ones, each light disk free to roll. The polish used to close an
+/// open contact between two of them as a sticking one, which locks their
+/// rolling and made it carry hundreds of their weights; every polish
+/// cascaded and the bed ended at the 200-step cap (residual 1.4e-4). The
+/// frictionless guard lets the row roll aside (`problem::polish`).
+#[test]
+fn a_bimodal_bed_whose_light_floor_disks_roll_aside_converges() {
+    let b = bernoulli_stage1_bed(16312908901713405192);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    let res = residual(&b, &eq);
+    assert!(res <= 1e-9, "residual {res:e}");
+    assert_verifies(&b, &eq);
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

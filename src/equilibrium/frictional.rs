@@ -430,6 +430,7 @@ impl<'a> Solve<'a> {
                 entry["stick"] = json!(count(&|c| *c == Class::Stick));
                 entry["slide"] = json!(count(&|c| matches!(c, Class::Slide(_))));
                 entry["open"] = json!(count(&|c| *c == Class::Open));
+                entry["guard"] = json!(count(&|c| *c == Class::Guard));
             }
             self.classes = Some(pol.classes);
             let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));

@@ -24,6 +24,15 @@ pub(crate) enum Class {
     Slide(f64),
     /// No force.
     Open,
+    /// An open contact that the increment would close: a normal spring
+    /// without friction, for the polish only. Where a disk is free to roll
+    /// (a row of light disks on the floor, pushed by a heavy one) a sticking
+    /// spring locks the neighbours' rolling and carries hundreds of their
+    /// weights, while without any spring the least-norm increment pushes one
+    /// disk into the next; the frictionless spring lets the rolling disk
+    /// move out of the way and carries (nearly) nothing. A guard that does
+    /// carry load becomes a contact of its own class.
+    Guard,
 }
 
 /// A factorisable reduced system: assemble for a class set, then solve.
@@ -352,6 +361,7 @@ impl Stiffness {
             .map(|class| match *class {
                 Class::Stick => [1.0, 0.0, kappa],
                 Class::Slide(s) => [1.0 / h, s * mu / h, mu * mu / h],
+                Class::Guard => [1.0, 0.0, 0.0],
                 Class::Open => [0.0; 3],
             })
             .collect();
@@ -505,6 +515,7 @@ impl<'a> NonAssociated<'a> {
             let (wn, wt) = match *class {
                 Class::Stick => (gn, self.kappa * gt),
                 Class::Slide(s) => (gn, s * self.mu * gn),
+                Class::Guard => (gn, 0.0),
                 Class::Open => (0.0, 0.0),
             };
             self.g[2 * c] = wn;
@@ -537,7 +548,7 @@ impl Reduced for NonAssociated<'_> {
                 // Normal springs only: measured at 3000 disks, 4x fewer
                 // GMRES iterations than the associated (rank-one cone
                 // face) block.
-                Class::Slide(_) => [1.0, 0.0, 0.0],
+                Class::Slide(_) | Class::Guard => [1.0, 0.0, 0.0],
                 Class::Open => [0.0; 3],
             })
             .collect();

@@ -79,6 +79,7 @@ impl Problem {
                     };
                     (phi, s * mu * phi)
                 }
+                Class::Guard => (-gn, 0.0),
                 Class::Open => (0.0, 0.0),
             };
             f[2 * c] = fn_;
@@ -138,6 +139,9 @@ const REL_SHIFT: f64 = 1e-12;
 /// refinement stops at the solve's round-off floor (~1e-11 at 1e3 disks,
 /// ~3e-10 at 1e4), above the target of 1e-3 of the tolerance.
 const BALANCED: f64 = 500.0;
+/// A guard that carries more than this fraction of its lighter disk's
+/// weight is a contact that bears load, not a rolling disk's neighbour.
+const GUARD_LOAD: f64 = 1e-6;
 /// Refinement steps of a round on its own factorisation.
 const REFINE_STEPS: usize = 12;
 /// Refinement steps of a first round on a reused factorisation.
@@ -285,7 +289,9 @@ pub(crate) fn polish(
                         Some(Class::Slide(if tt >= 0.0 { 1.0 } else { -1.0 }))
                     }
                     Class::Slide(_) if f[2 * c] < -floor => Some(Class::Open),
-                    Class::Open if tn > floor => Some(Class::Stick),
+                    Class::Open if tn > floor => Some(Class::Guard),
+                    Class::Guard if tn < -floor => Some(Class::Open),
+                    Class::Guard if tn > GUARD_LOAD * contact_scale(p, c) => Some(Class::Stick),
                     _ => None,
                 };
                 if let Some(nc_) = next_class {
@@ -295,6 +301,33 @@ pub(crate) fn polish(
                 continue;
             }
             let (pn, pt, class) = project(tn, tt, p.mu, p.kappa);
+            match (classes[c], class) {
+                // Closing: guarded first, so that a disk free to roll moves
+                // out of the way instead of locking.
+                (Class::Open, Class::Stick | Class::Slide(_)) => {
+                    if pn.hypot(pt / sk) > 1e-11 * contact_scale(p, c) {
+                        next[c] = Class::Guard;
+                        changed = true;
+                    }
+                    continue;
+                }
+                (Class::Guard, _) => {
+                    let floor = 1e-12 * contact_scale(p, c);
+                    let to = if tn < -floor {
+                        Some(Class::Open)
+                    } else if tn > GUARD_LOAD * contact_scale(p, c) {
+                        Some(class)
+                    } else {
+                        None
+                    };
+                    if let Some(to) = to {
+                        next[c] = to;
+                        changed = true;
+                    }
+                    continue;
+                }
+                _ => {}
+            }
             if class == classes[c] {
                 continue;
             }

@@ -227,7 +227,7 @@ fn support_tree_places_every_disk_at_its_target_overlaps() {
 
 /// `M x` for the reduced system of `classes`, assembled contact by contact
 /// (not through `Operator::apply`): sticking `(g_n, kappa g_t)`, sliding
-/// without dilatancy `(g_n, s mu g_n)`, open nothing.
+/// without dilatancy `(g_n, s mu g_n)`, guarded `(g_n, 0)`, open nothing.
 fn assembled(op: &Operator, classes: &[Class], mu: f64, kappa: f64, x: &[f64]) -> Vec<f64> {
     let mut mx = vec![0.0; x.len()];
     for (c, class) in classes.iter().enumerate() {
@@ -237,6 +237,7 @@ fn assembled(op: &Operator, classes: &[Class], mu: f64, kappa: f64, x: &[f64]) -
         let (wn, wt) = match *class {
             Class::Stick => (gn, kappa * gt),
             Class::Slide(s) => (gn, s * mu * gn),
+            Class::Guard => (gn, 0.0),
             Class::Open => (0.0, 0.0),
         };
         for a in 0..m {
@@ -283,7 +284,16 @@ fn relative_residual(
 fn stiffness_factor_solves_the_assembled_system() {
     use super::factor::Stiffness;
     let op = stage1_operator();
-    let classes = vec![Class::Stick; op.n_contacts()];
+    // Every eleventh contact a frictionless guard.
+    let classes: Vec<Class> = (0..op.n_contacts())
+        .map(|c| {
+            if c % 11 == 5 {
+                Class::Guard
+            } else {
+                Class::Stick
+            }
+        })
+        .collect();
     let (mu, kappa) = (0.5, 2.0 / 7.0);
     let mut stiff = Stiffness::new(&op).expect("pattern");
     stiff
@@ -295,7 +305,7 @@ fn stiffness_factor_solves_the_assembled_system() {
 
 /// GMRES on the non-associated system agrees with the system assembled
 /// contact by contact, on a stage-1 bed with a fifth of its contacts
-/// sliding either way.
+/// sliding either way and a tenth guarded.
 #[test]
 fn non_associated_gmres_solves_the_assembled_system() {
     use super::factor::{NonAssociated, Reduced, Stiffness};
@@ -307,6 +317,7 @@ fn non_associated_gmres_solves_the_assembled_system() {
         .map(|_| match rng.random_range(0..10) {
             0 => Class::Slide(1.0),
             1 => Class::Slide(-1.0),
+            2 => Class::Guard,
             _ => Class::Stick,
         })
         .collect();
