@@ -573,6 +573,16 @@ fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_fa
     );
 }
 
+/// The default solver converges on `b` to the tolerance, and `verify`'s
+/// checks pass.
+fn converges_and_verifies(b: &Bed) {
+    let eq = solve(b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    let res = residual(b, &eq);
+    assert!(res <= 1e-9, "residual {res:e}");
+    assert_verifies(b, &eq);
+}
+
 /// A Table 2 bernoulli bed whose re-linearisation took only inexact steps
 /// and wandered (residual 0.02-0.37 m g for 180 steps, light floor disks
 /// rolled 0.24 r by the interior point's arbitrary multipliers along their
@@ -583,12 +593,7 @@ fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_fa
 /// `assert_sound`'s 1e-12.
 #[test]
 fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
-    let b = bernoulli_stage1_bed(3840741419012094145);
-    let eq = solve(&b, SolverKind::Admm);
-    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
-    let res = residual(&b, &eq);
-    assert!(res <= 1e-9, "residual {res:e}");
-    assert_verifies(&b, &eq);
+    converges_and_verifies(&bernoulli_stage1_bed(3840741419012094145));
 }
 
 /// Table 2's bernoulli run 19: rows of light disks on the floor beside
@@ -599,12 +604,7 @@ fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
 /// frictionless guard lets the row roll aside (`problem::polish`).
 #[test]
 fn a_bimodal_bed_whose_light_floor_disks_roll_aside_converges() {
-    let b = bernoulli_stage1_bed(16312908901713405192);
-    let eq = solve(&b, SolverKind::Admm);
-    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
-    let res = residual(&b, &eq);
-    assert!(res <= 1e-9, "residual {res:e}");
-    assert_verifies(&b, &eq);
+    converges_and_verifies(&bernoulli_stage1_bed(16312908901713405192));
 }
 
 #[test]
