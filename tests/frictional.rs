@@ -607,6 +607,28 @@ fn a_bimodal_bed_whose_light_floor_disks_roll_aside_converges() {
     converges_and_verifies(&bernoulli_stage1_bed(16312908901713405192));
 }
 
+/// The default 2e4-disk bed cannot stand at mu = tan 30 deg: one light disk
+/// near the top (19935) falls and three move with it. Clarabel certifies
+/// that in 209 s (`--solver qp`, the same four disks, also with the wider
+/// near pairs); the interior point's multipliers grow along the same
+/// direction, and checking that growth as a certificate gives the verdict
+/// in ~20 s, where the solve used to run ADMM to its cap (372-540 s,
+/// `max-iterations`).
+#[test]
+fn the_interior_point_certifies_the_2e4_bed_that_cannot_stand() {
+    let b = stage1_bed(20_000, 1);
+    let eq = solve(&b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Infeasible, "{:#}", eq.diagnostics);
+    let d = &eq.diagnostics;
+    assert_eq!(d["certificate_source"], "interior point");
+    assert_eq!(d["certificate_valid"], true);
+    assert_eq!(d["falling_disks"], serde_json::json!([19935]));
+    assert_eq!(
+        d["infeasible_disks"],
+        serde_json::json!([19827, 19866, 19934, 19935])
+    );
+}
+
 #[test]
 fn a_stage1_bed_with_too_little_friction_is_infeasible_by_both_routes_with_a_confirmed_certificate()
 {

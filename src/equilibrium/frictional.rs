@@ -91,7 +91,7 @@
 //! If no admissible forces balance the load the packing cannot stand at this
 //! `mu`: [`Status::Infeasible`], with the mechanism's disks in the
 //! diagnostics. The certificate (Clarabel's, or the direction along which
-//! ADMM's multipliers diverge) is checked directly (`B^T w` in the dual
+//! the interior point's or ADMM's multipliers diverge) is checked directly (`B^T w` in the dual
 //! cones, `load . w < 0`) and cross-checked with a Farkas LP on the same
 //! constraints.
 
@@ -893,12 +893,39 @@ impl<'a> Solve<'a> {
         let stiff = self.stiff.as_mut().expect("built above");
         if !sol.converged {
             self.iterations += sol.iterations;
+            // A stalled primal residual is what infeasibility looks like
+            // here (measured at 2e4 disks: merit stuck at 4.6e-3 after 80
+            // iterations, all of it at one light disk, where Clarabel
+            // certified the bed in 209 s and ADMM ran to its cap): check
+            // the multipliers' growth as a certificate before going on.
+            let mut cert = self.certificate(p, &sol.ray, "interior point", false);
+            if cert["certificate_valid"] != json!(true) {
+                // The growth is local (a few disks fall) and the rest is
+                // round-off of the bounded part, which can spoil the check
+                // (measured: cone violation 2.4e-6 against 1e-6): keep the
+                // disks the direction moves.
+                let wmax = sol.ray.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                let local: Vec<f64> = sol
+                    .ray
+                    .chunks(3)
+                    .flat_map(|d| {
+                        let keep = d.iter().any(|v| v.abs() > 1e-3 * wmax);
+                        d.iter().map(move |&v| if keep { v } else { 0.0 })
+                    })
+                    .collect();
+                cert = self.certificate(p, &local, "interior point", false);
+            }
+            let valid = cert["certificate_valid"] == json!(true);
             self.log.push(json!({
                 "ipm_iterations": sol.iterations,
                 "ipm_converged": false,
                 "ipm_merit": sol.merit,
                 "ipm_s": t_ipm,
+                "ipm_certificate_valid": valid,
             }));
+            if valid {
+                return Some(Step::Infeasible(cert));
+            }
             return None;
         }
         // Where an inexact step will do, a polish that has not settled in a

@@ -61,6 +61,10 @@ pub(crate) struct IpmSolution {
     /// The best iterate's forces and cone multipliers, to warm-start the
     /// next re-linearisation step.
     pub warm: IpmWarm,
+    /// How far the multipliers `y` went past the best iterate (last minus
+    /// best): where no admissible forces exist they grow along a Farkas
+    /// direction, and this is the candidate certificate.
+    pub ray: Vec<f64>,
 }
 
 /// Forces and cone multipliers of a previous solve.
@@ -345,7 +349,13 @@ pub(crate) fn solve(
     stiff.dynamic_regularization = false;
     out?;
     let converged = best.merit <= ACCEPT;
+    let ray = if best.y.len() == y.len() {
+        y.iter().zip(&best.y).map(|(a, b)| a - b).collect()
+    } else {
+        y.clone()
+    };
     Ok(IpmSolution {
+        ray,
         iterations,
         converged,
         delta: best.y.iter().map(|v| -v).collect(),
