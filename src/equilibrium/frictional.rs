@@ -91,9 +91,9 @@
 //! If no admissible forces balance the load the packing cannot stand at this
 //! `mu`: [`Status::Infeasible`], with the mechanism's disks in the
 //! diagnostics. The certificate (Clarabel's, or the direction along which
-//! the interior point's or ADMM's multipliers diverge) is checked directly (`B^T w` in the dual
-//! cones, `load . w < 0`) and cross-checked with a Farkas LP on the same
-//! constraints.
+//! the interior point's or ADMM's multipliers diverge) is checked directly
+//! (`B^T w` in the dual cones, `load . w < 0`) and cross-checked with a
+//! Farkas LP on the same constraints.
 
 mod admm;
 mod anderson;
