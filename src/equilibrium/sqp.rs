@@ -226,6 +226,19 @@ fn sane_step(du: &[f64], radius: f64) -> bool {
     du.iter().all(|v| v.is_finite() && v.abs() <= 10.0 * radius)
 }
 
+/// Why a QP's outcome cannot be taken as a step, if it cannot.
+fn refused(status: SolverStatus, du: &[f64], radius: f64) -> Option<String> {
+    if !usable(status) {
+        Some(format!("Clarabel: {status:?}"))
+    } else if !sane_step(du, radius) {
+        Some(format!(
+            "Clarabel: {status:?}, but its step is not finite or beyond ten trust radii"
+        ))
+    } else {
+        None
+    }
+}
+
 /// Residual below which a stalled QP loop stops (collapsed trust region;
 /// was 1e-6) and the QPs' active set is polished by Newton steps on it
 /// (was 1e-4). From FIRE's end (1e-3) on the 1000-disk stage-1 bed the
@@ -270,8 +283,8 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let qp = solve_qp(&e, &t, len, fscale, radius, false);
         ip_iterations += u64::from(qp.iterations);
         last_qp = Some(format!("{:?}", qp.status));
-        if !usable(qp.status) || !sane_step(&qp.du, radius) {
-            failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
+        if let Some(why) = refused(qp.status, &qp.du, radius) {
+            failure = Some(format!("{why} at outer step {outer}"));
             status = Status::NumericalFailure;
             break;
         }
@@ -391,8 +404,8 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         let t = terms(&e, &u, std::f64::consts::SQRT_2 * radius);
         let qp = solve_qp(&e, &t, rmean, fscale, radius, true);
         ip_iterations += u64::from(qp.iterations);
-        if !usable(qp.status) || !sane_step(&qp.du, radius) {
-            failure = Some(format!("Clarabel: {:?} at outer step {outer}", qp.status));
+        if let Some(why) = refused(qp.status, &qp.du, radius) {
+            failure = Some(format!("{why} at outer step {outer}"));
             status = Status::NumericalFailure;
             break;
         }

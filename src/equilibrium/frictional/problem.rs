@@ -290,8 +290,7 @@ pub(crate) fn polish(
                     }
                     Class::Slide(_) if f[2 * c] < -floor => Some(Class::Open),
                     Class::Open if tn > floor => Some(Class::Guard),
-                    Class::Guard if tn < -floor => Some(Class::Open),
-                    Class::Guard if tn > GUARD_LOAD * contact_scale(p, c) => Some(Class::Stick),
+                    Class::Guard => guard_next(tn, contact_scale(p, c), Class::Stick),
                     _ => None,
                 };
                 if let Some(nc_) = next_class {
@@ -312,15 +311,7 @@ pub(crate) fn polish(
                     continue;
                 }
                 (Class::Guard, _) => {
-                    let floor = 1e-12 * contact_scale(p, c);
-                    let to = if tn < -floor {
-                        Some(Class::Open)
-                    } else if tn > GUARD_LOAD * contact_scale(p, c) {
-                        Some(class)
-                    } else {
-                        None
-                    };
-                    if let Some(to) = to {
+                    if let Some(to) = guard_next(tn, contact_scale(p, c), class) {
                         next[c] = to;
                         changed = true;
                     }
@@ -379,6 +370,19 @@ pub(crate) fn polish(
             });
         }
         prev_sets.push(std::mem::replace(&mut classes, next));
+    }
+}
+
+/// Where a guard with trial normal force `tn` goes: open when pulled,
+/// `loaded` (the class its trial force asks for) once it carries
+/// [`GUARD_LOAD`] of the lighter weight `scale`, else nowhere.
+fn guard_next(tn: f64, scale: f64, loaded: Class) -> Option<Class> {
+    if tn < -1e-12 * scale {
+        Some(Class::Open)
+    } else if tn > GUARD_LOAD * scale {
+        Some(loaded)
+    } else {
+        None
     }
 }
 
