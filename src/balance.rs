@@ -34,14 +34,23 @@ pub struct Residuals {
 impl Residuals {
     /// Residual of disk `i`: the larger of the force and torque residuals.
     pub fn of(&self, i: usize) -> f64 {
+        if self.force[i].is_nan() || self.torque[i].is_nan() {
+            return f64::NAN;
+        }
         self.force[i].max(self.torque[i])
     }
 
     /// Maximum over all disks (0 for an empty bed).
+    /// NaN if any disk's is (a failed solve's non-finite force must not read
+    /// as balanced: `f64::max` drops NaN, and the maximum was 0).
     pub fn max(&self) -> f64 {
-        (0..self.force.len())
-            .map(|i| self.of(i))
-            .fold(0.0, f64::max)
+        (0..self.force.len()).map(|i| self.of(i)).fold(0.0, |m, r| {
+            if m.is_nan() || r.is_nan() {
+                f64::NAN
+            } else {
+                m.max(r)
+            }
+        })
     }
 
     /// Mean over all disks (0 for an empty bed).
@@ -111,4 +120,30 @@ pub fn residuals(bed: &Bed) -> Residuals {
         .map(|(d, t)| t.abs() / (d.m * g * d.r))
         .collect();
     Residuals { force, torque }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Residuals;
+
+    #[test]
+    fn a_non_finite_residual_is_never_balanced() {
+        let r = Residuals {
+            force: vec![1e-12, f64::NAN, 1e-11],
+            torque: vec![0.0, 0.0, f64::NAN],
+        };
+        assert!(r.max().is_nan());
+        assert!(r.of(1).is_nan() && r.of(2).is_nan());
+        // The solvers' test: `residual <= tol` means converged.
+        let converged = r.max() <= 1e-9;
+        assert!(
+            !converged,
+            "a NaN residual compared as within the tolerance"
+        );
+        let ok = Residuals {
+            force: vec![1e-12, 3e-11],
+            torque: vec![2e-12, 0.0],
+        };
+        assert_eq!(ok.max(), 3e-11);
+    }
 }
