@@ -32,7 +32,8 @@ pub struct Residuals {
 }
 
 impl Residuals {
-    /// Residual of disk `i`: the larger of the force and torque residuals.
+    /// Residual of disk `i`: the larger of the force and torque residuals
+    /// (NaN if either is).
     pub fn of(&self, i: usize) -> f64 {
         if self.force[i].is_nan() || self.torque[i].is_nan() {
             return f64::NAN;
