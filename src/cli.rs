@@ -188,9 +188,10 @@ pub struct MultistartArgs {
     /// Number of starts (the first is the unperturbed packing).
     #[arg(long, default_value_t = 20)]
     pub starts: usize,
-    /// Random displacement of each disk at the start, in radii.
-    #[arg(long, default_value_t = 0.05)]
-    pub amplitude: f64,
+    /// Random displacement of each disk at the start, in radii [default:
+    /// 0.05; 1e-5 for frictional, the scale of its overlaps].
+    #[arg(long)]
+    pub amplitude: Option<f64>,
     /// Seed of the perturbations.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,

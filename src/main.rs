@@ -340,7 +340,9 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
         .map_or(granpack::Model::Bonded, cli::ModelArg::model);
     let settings = granpack::multistart::MultistartSettings {
         starts: args.starts,
-        amplitude: args.amplitude,
+        amplitude: args
+            .amplitude
+            .unwrap_or_else(|| granpack::multistart::default_amplitude(model)),
         seed: args.seed,
         cluster_tol: args.cluster_tol,
         equilibrium: granpack::equilibrium::EquilibriumSettings {
@@ -364,11 +366,11 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
         model.name()
     );
     println!(
-        "  k  starts  energy (J)        packing fraction  max residual  minimum  max |u|/r  status"
+        "  k  starts  energy (J)        packing fraction  max residual  minimum  max |u|/r  max |x-x0|/r  status"
     );
     for (k, e) in report.equilibria.iter().enumerate() {
         println!(
-            "{k:>3}  {:>6}  {:<16.9e}  {:<16}  {:<12.3e}  {:<7}  {:<9.3e}  {}",
+            "{k:>3}  {:>6}  {:<16.9e}  {:<16}  {:<12.3e}  {:<7}  {:<9.3e}  {:<12.3e}  {}",
             e.starts,
             e.energy,
             e.packing_fraction
@@ -376,6 +378,7 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
             e.max_residual,
             e.minimum.map_or("?", |m| if m { "yes" } else { "no" }),
             e.max_displacement_over_r,
+            e.distance_to_first_over_r,
             e.status
         );
     }

@@ -1,6 +1,13 @@
 //! Multiple equilibria of one stage-1 packing: solves from perturbed starts
 //! (random displacements, and for `bonded` the mirrored root of a disk's
 //! placement), clustered into distinct equilibria.
+//!
+//! A `frictional` start keeps the packing and its contact network and
+//! starts the re-linearisation from the displaced disks, its friction
+//! springs unstretched there ([`crate::equilibrium::frictional::solve_from`]):
+//! a different loading path. Start 0 is the default solve (for small beds
+//! the support-tree route: the statically admissible forces of least
+//! energy, no spring history).
 
 use rand::RngExt;
 use rand::SeedableRng;
@@ -18,7 +25,10 @@ use crate::error::{Error, Result};
 pub struct MultistartSettings {
     /// Number of starts (the first is the unperturbed packing).
     pub starts: usize,
-    /// Random displacement of each disk, uniform in a disk of radius `amplitude * r`.
+    /// Random displacement of each disk, uniform in a disk of radius
+    /// `amplitude * r`. For `frictional` the scale that keeps the packing is
+    /// that of the overlaps (~1e-5 r at the default stiffness): the default
+    /// 0.05 suits `bonded` and `contact`.
     pub amplitude: f64,
     /// Seed of the perturbations.
     pub seed: u64,
@@ -43,6 +53,22 @@ impl Default for MultistartSettings {
     }
 }
 
+/// The start amplitude (radii) that suits `model`: the overlap scale for
+/// `frictional`, whose equilibria are a few overlaps from the packing
+/// (measured on the default 200-disk packing: at 0.05 r three of five
+/// perturbed starts did not converge and the others moved disks by 0.32 r);
+/// 0.05 for the models that rearrange.
+pub fn default_amplitude(model: Model) -> f64 {
+    if model == Model::Frictional {
+        FRICTIONAL_AMPLITUDE
+    } else {
+        MultistartSettings::default().amplitude
+    }
+}
+
+/// [`default_amplitude`] of `frictional`.
+pub const FRICTIONAL_AMPLITUDE: f64 = 1e-5;
+
 /// One distinct equilibrium.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Equilibrium {
@@ -62,6 +88,10 @@ pub struct Equilibrium {
     pub minimum: Option<bool>,
     /// Largest distance of a disk from its stage-1 position, over the mean radius.
     pub max_displacement_over_r: f64,
+    /// Largest distance of a disk from its position in the first listed
+    /// (most visited) equilibrium, over the mean radius: how far apart the
+    /// equilibria are (0 for the first).
+    pub distance_to_first_over_r: f64,
 }
 
 /// Result of a multistart study.
@@ -132,6 +162,15 @@ fn start(bed: &Bed, s: usize, settings: &MultistartSettings) -> Bed {
     out
 }
 
+/// Largest distance between a disk's positions in two beds of the same disks (m).
+fn max_distance(a: &Bed, b: &Bed) -> f64 {
+    a.disks
+        .iter()
+        .zip(&b.disks)
+        .map(|(p, q)| (p.x - q.x).hypot(p.y - q.y))
+        .fold(0.0, f64::max)
+}
+
 /// Runs the study on the stage-1 `bed`.
 ///
 /// # Errors
@@ -160,23 +199,26 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     let mut found: Vec<(Equilibrium, Bed)> = Vec::new();
     let (mut failed, mut unconverged) = (0, 0);
     for s in 0..settings.starts {
-        // The frictional problem is posed on the packing's own geometry (the
-        // friction springs are unstretched there), so moving its disks would
-        // pose another problem: its starts are the solver routes instead.
-        let (start_bed, eq_settings) = if settings.equilibrium.model == Model::Frictional {
-            let routes = crate::equilibrium::SolverKind::allowed_for(Model::Frictional);
-            let solver = Some(routes[s % routes.len()]);
-            (
-                bed.clone(),
-                EquilibriumSettings {
-                    solver,
-                    ..settings.equilibrium.clone()
-                },
-            )
+        // Frictional starts keep the packing and its contact network and
+        // start the re-linearisation from displaced disks instead (its
+        // friction springs unstretched there); start 0 is the default solve.
+        let result = if settings.equilibrium.model == Model::Frictional && s > 0 {
+            let moved = start(bed, s, settings);
+            let u: Vec<[f64; 2]> = bed
+                .disks
+                .iter()
+                .zip(&moved.disks)
+                .map(|(a, b)| [b.x - a.x, b.y - a.y])
+                .collect();
+            let solver = settings
+                .equilibrium
+                .resolved_solver()
+                .expect("a frictional model has a solver");
+            crate::equilibrium::frictional::solve_from(bed, &settings.equilibrium, solver, &u)
         } else {
-            (start(bed, s, settings), settings.equilibrium.clone())
+            crate::equilibrium::relax(&start(bed, s, settings), &settings.equilibrium)
         };
-        let eq = match crate::equilibrium::relax(&start_bed, &eq_settings) {
+        let eq = match result {
             Ok(eq) => eq,
             Err(_) => {
                 failed += 1;
@@ -190,23 +232,14 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
             unconverged += 1;
             continue;
         }
-        let same = found.iter_mut().find(|(_, b)| {
-            b.disks
-                .iter()
-                .zip(&relaxed.disks)
-                .all(|(p, q)| (p.x - q.x).hypot(p.y - q.y) <= settings.cluster_tol * rmean)
-        });
+        let same = found
+            .iter_mut()
+            .find(|(_, b)| max_distance(b, &relaxed) <= settings.cluster_tol * rmean);
         if let Some((e, _)) = same {
             e.starts += 1;
             continue;
         }
-        let max_disp = bed
-            .disks
-            .iter()
-            .zip(&relaxed.disks)
-            .map(|(p, q)| (p.x - q.x).hypot(p.y - q.y))
-            .fold(0.0, f64::max)
-            / rmean;
+        let max_disp = max_distance(bed, &relaxed) / rmean;
         // Positive definite Hessian at the result: no zero and no negative pivots.
         let count = |key: &str| eq.diagnostics.get(key).and_then(|v| v.as_u64());
         let minimum = match (count("hessian_negative"), count("hessian_zero")) {
@@ -223,6 +256,7 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
                 status: eq.status.name().into(),
                 minimum: minimum.or_else(|| (eq.status == Status::ZeroModes).then_some(false)),
                 max_displacement_over_r: max_disp,
+                distance_to_first_over_r: 0.0,
             },
             relaxed,
         ));
@@ -232,7 +266,12 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
             .cmp(&a.0.starts)
             .then(a.0.first_start.cmp(&b.0.first_start))
     });
-    let (equilibria, beds) = found.into_iter().unzip();
+    let (mut equilibria, beds): (Vec<Equilibrium>, Vec<Bed>) = found.into_iter().unzip();
+    if let Some(first) = beds.first() {
+        for (e, b) in equilibria.iter_mut().zip(&beds) {
+            e.distance_to_first_over_r = max_distance(first, b) / rmean;
+        }
+    }
     Ok(MultistartReport {
         starts: settings.starts,
         failed,

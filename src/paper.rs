@@ -101,7 +101,7 @@ impl TablesSettings {
             mu_sweep: vec![0.1, 0.2, 0.3, 30f64.to_radians().tan(), 1.0],
             fig5: Fig5Settings {
                 n: 200,
-                starts: [10, 4, 4],
+                starts: [10, 4, 6],
                 amplitude: 0.05,
                 seeds: 6,
             },
@@ -125,7 +125,7 @@ impl TablesSettings {
             mu_sweep: vec![1.0],
             fig5: Fig5Settings {
                 n: 20,
-                starts: [4, 2, 2],
+                starts: [4, 2, 3],
                 amplitude: 0.05,
                 seeds: 3,
             },
@@ -142,10 +142,11 @@ impl TablesSettings {
 pub struct Fig5Settings {
     /// Disks of the packing.
     pub n: usize,
-    /// Starts per model: bonded, contact, frictional (frictional starts are
-    /// the solver routes in turn: its problem is posed on the packing).
+    /// Starts per model: bonded, contact, frictional.
     pub starts: [usize; 3],
-    /// Random displacement of the starts (radii).
+    /// Random displacement of the bonded and contact starts (radii);
+    /// frictional starts are displaced by
+    /// [`crate::multistart::FRICTIONAL_AMPLITUDE`], the scale of its overlaps.
     pub amplitude: f64,
     /// Front seeds of the across-seeds comparison (same model, same N).
     pub seeds: usize,
@@ -1805,6 +1806,8 @@ pub struct Fig5 {
     pub n: usize,
     /// Its packing fraction (stage 1).
     pub stage1_fraction: Option<f64>,
+    /// Random displacement of the bonded and contact starts (radii).
+    pub amplitude: f64,
     /// Per model: bonded, contact, frictional.
     pub models: Vec<Fig5Model>,
     /// Pictures written.
@@ -1833,7 +1836,11 @@ pub fn figure5(ts: &TablesSettings) -> Result<Fig5> {
     {
         let settings = MultistartSettings {
             starts,
-            amplitude: f.amplitude,
+            amplitude: if model == Model::Frictional {
+                crate::multistart::default_amplitude(model)
+            } else {
+                f.amplitude
+            },
             seed: ts.seed,
             equilibrium: EquilibriumSettings {
                 model,
@@ -1918,6 +1925,7 @@ pub fn figure5(ts: &TablesSettings) -> Result<Fig5> {
     Ok(Fig5 {
         n: f.n,
         stage1_fraction: packing.metrics.packing_fraction,
+        amplitude: f.amplitude,
         models,
         figures,
     })
@@ -1939,23 +1947,25 @@ fn spread(v: &[f64]) -> String {
 pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(
         w,
-        "**Fig. 5 data.** One stage-1 packing of {} disks (normal radii on [40, 400] um, stage-1 packing fraction {}), relaxed from many starts with each model (`granpack multistart`: random displacements of every disk, and for `bonded` also the mirrored root of one disk's placement; frictional starts are its solver routes, its problem being posed on the packing). Starts whose result is within 1e-6 mean radii of each other are one equilibrium; a start that does not reach the residual tolerance 1e-9 counts in no equilibrium.\n",
+        "**Fig. 5 data.** One stage-1 packing of {} disks (normal radii on [40, 400] um, stage-1 packing fraction {}), relaxed from many starts with each model (`granpack multistart`: random displacements of every disk by up to {} r, and for `bonded` also the mirrored root of one disk's placement; `frictional` starts keep the packing's contact network and start its re-linearisation from disks displaced by up to {:e} r, the scale of its overlaps, the friction springs unstretched there: loading paths; its start 0 is the default solve). Starts whose result is within 1e-6 mean radii of each other are one equilibrium; a start that does not reach the residual tolerance 1e-9 counts in no equilibrium.\n",
         f.n,
         f.stage1_fraction
             .map_or("n/a (bed too small for the window)".into(), |p| format!(
                 "{p:.4}"
-            ))
+            )),
+        f.amplitude,
+        crate::multistart::FRICTIONAL_AMPLITUDE,
     )?;
     writeln!(
         w,
-        "| model | # | starts reaching it | energy (J) | packing fraction | max residual | minimum (Hessian pos. def.) | max disk displacement / r | solver status |"
+        "| model | # | starts reaching it | energy (J) | packing fraction | max residual | minimum (Hessian pos. def.) | max disk displacement / r | max distance to #0 / r | solver status |"
     )?;
-    writeln!(w, "|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(w, "|---|---|---|---|---|---|---|---|---|---|")?;
     for m in &f.models {
         match &m.report {
             Ok(r) if r.equilibria.is_empty() => writeln!(
                 w,
-                "| {} | - | none of {} ({} not converged, {} failed) | | | | | | |",
+                "| {} | - | none of {} ({} not converged, {} failed) | | | | | | | |",
                 m.model.name(),
                 r.starts,
                 r.unconverged,
@@ -1965,7 +1975,7 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                 for (k, e) in r.equilibria.iter().enumerate() {
                     writeln!(
                         w,
-                        "| {} | {k} | {} of {} | {:.6e} | {} | {:.1e} | {} | {:.2e} | {} |",
+                        "| {} | {k} | {} of {} | {:.6e} | {} | {:.1e} | {} | {:.2e} | {:.2e} | {} |",
                         m.model.name(),
                         e.starts,
                         r.starts,
@@ -1976,11 +1986,12 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                         e.minimum
                             .map_or("not reported", |x| if x { "yes" } else { "no" }),
                         e.max_displacement_over_r,
+                        e.distance_to_first_over_r,
                         e.status
                     )?;
                 }
             }
-            Err(e) => writeln!(w, "| {} | - | error: {e} | | | | | | |", m.model.name())?,
+            Err(e) => writeln!(w, "| {} | - | error: {e} | | | | | | | |", m.model.name())?,
         }
     }
     writeln!(
@@ -2024,14 +2035,14 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
 pub fn write_fig5_csv(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(
         w,
-        "model,equilibrium,starts_reaching,starts,unconverged,failed,energy_j,packing_fraction,max_residual,minimum,max_displacement_over_r,status"
+        "model,equilibrium,starts_reaching,starts,unconverged,failed,energy_j,packing_fraction,max_residual,minimum,max_displacement_over_r,distance_to_first_over_r,status"
     )?;
     for m in &f.models {
         if let Ok(r) = &m.report {
             for (k, e) in r.equilibria.iter().enumerate() {
                 writeln!(
                     w,
-                    "{},{k},{},{},{},{},{:?},{},{:?},{},{:?},{}",
+                    "{},{k},{},{},{},{},{:?},{},{:?},{},{:?},{:?},{}",
                     m.model.name(),
                     e.starts,
                     r.starts,
@@ -2043,6 +2054,7 @@ pub fn write_fig5_csv(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                     e.max_residual,
                     e.minimum.map_or(String::new(), |x| x.to_string()),
                     e.max_displacement_over_r,
+                    e.distance_to_first_over_r,
                     e.status
                 )?;
             }
@@ -2079,13 +2091,31 @@ fn write_fig5_findings(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
             });
         let what = match m.model {
             Model::Frictional => {
-                if d == 1 && conv == r.starts {
-                    "one equilibrium, reached by every route: consistent with a strictly convex problem (unique forces)".to_string()
-                } else if d <= 1 {
-                    format!("{d} equilibrium from {conv} converged routes")
+                let least = r.equilibria.iter().find(|e| e.first_start == 0);
+                let lowest = least.is_some_and(|l| {
+                    r.equilibria
+                        .iter()
+                        .all(|e| e.energy >= l.energy * (1.0 - 1e-9))
+                });
+                let apart = r
+                    .equilibria
+                    .iter()
+                    .map(|e| e.distance_to_first_over_r)
+                    .fold(0.0, f64::max);
+                if d <= 1 {
+                    format!(
+                        "{d} equilibrium from {conv} converged starts: no path dependence seen at this size and amplitude"
+                    )
                 } else {
                     format!(
-                        "{d} distinct results: NOT the single equilibrium a strictly convex problem implies (check the routes' tolerances)"
+                        "{d} distinct equilibria from {conv} converged starts, up to {apart:.2e} r from the first listed, energies {:.4e} to {:.4e} J; {}. Each step's convex program has unique forces, but the equilibrium depends on the loading path (the tangential springs carry it): the uniqueness a strictly convex problem suggests does not hold for the bed",
+                        e_range.0,
+                        e_range.1,
+                        if lowest {
+                            "the default solve's (start 0) has the least energy, as the statically admissible forces of least complementary energy should"
+                        } else {
+                            "the default solve's (start 0) is not the least energy one"
+                        }
                     )
                 }
             }

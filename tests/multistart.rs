@@ -1,9 +1,10 @@
-//! Multiple equilibria of one packing: frictional has one (a strictly convex
-//! problem), bonded (the paper's eq. 1) has several.
+//! Multiple equilibria of one packing: frictional has several, one per
+//! loading path (each step's convex program has unique forces, the springs'
+//! history does not), bonded (the paper's eq. 1) has several too.
 
 use granpack::Model;
-use granpack::equilibrium::EquilibriumSettings;
-use granpack::multistart::{MultistartSettings, run};
+use granpack::equilibrium::{EquilibriumSettings, SolverKind};
+use granpack::multistart::{MultistartSettings, default_amplitude, run};
 use granpack::pipeline::{GenerateSettings, stage1};
 
 fn packing(n: usize) -> granpack::Bed {
@@ -13,11 +14,19 @@ fn packing(n: usize) -> granpack::Bed {
     stage1(&s).unwrap()
 }
 
+/// Frictional starts are loading paths: the re-linearisation from displaced
+/// disks, its friction springs unstretched there. Each converges to a
+/// verified equilibrium of the same packing; they differ (the tangential
+/// springs carry the path), and the default solve's, the support tree's
+/// statically admissible forces of least complementary energy, has the
+/// least energy of all (measured on this 30-disk packing: 4 distinct
+/// equilibria from 4 starts, energies 4.56e-14 to 6.57e-14 J).
 #[test]
-fn frictional_routes_reach_one_and_the_same_equilibrium() {
+fn frictional_starts_are_loading_paths_to_distinct_equilibria() {
     let bed = packing(30);
     let settings = MultistartSettings {
-        starts: 3,
+        starts: 4,
+        amplitude: default_amplitude(Model::Frictional),
         equilibrium: EquilibriumSettings {
             model: Model::Frictional,
             ..Default::default()
@@ -26,8 +35,71 @@ fn frictional_routes_reach_one_and_the_same_equilibrium() {
     };
     let report = run(&bed, &settings).unwrap();
     assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
-    assert_eq!(report.equilibria.len(), 1, "{:?}", report.equilibria);
-    assert_eq!(report.equilibria[0].starts, 3);
+    assert!(report.equilibria.len() >= 2, "{:?}", report.equilibria);
+    let least = report
+        .equilibria
+        .iter()
+        .find(|e| e.first_start == 0)
+        .unwrap();
+    for (e, b) in report.equilibria.iter().zip(&report.beds) {
+        let v = granpack::verify::verify(b, &Default::default());
+        assert!(v.violations.is_empty(), "{}", v.summary());
+        assert!(
+            e.energy >= least.energy * (1.0 - 1e-9),
+            "{e:?} below {least:?}"
+        );
+        assert!(e.max_displacement_over_r < 1e-3, "{e:?}");
+    }
+    assert_eq!(report.equilibria[0].distance_to_first_over_r, 0.0);
+    for e in &report.equilibria[1..] {
+        assert!(e.distance_to_first_over_r > settings.cluster_tol, "{e:?}");
+    }
+}
+
+/// With no perturbation every frictional start after the first takes the
+/// same path (the re-linearisation from the packing), so they reach one
+/// equilibrium, apart from the default solve's when the support tree
+/// serves (its forces carry no spring history).
+#[test]
+fn unperturbed_frictional_starts_reach_one_equilibrium() {
+    let bed = packing(30);
+    let settings = MultistartSettings {
+        starts: 3,
+        amplitude: 0.0,
+        equilibrium: EquilibriumSettings {
+            model: Model::Frictional,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let report = run(&bed, &settings).unwrap();
+    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    assert_eq!(report.equilibria.len(), 2, "{:?}", report.equilibria);
+    assert_eq!(report.equilibria[0].starts, 2);
+    assert_eq!(report.equilibria[1].first_start, 0);
+}
+
+#[test]
+fn a_frictional_start_must_give_every_disk_a_finite_displacement() {
+    let bed = packing(10);
+    let settings = EquilibriumSettings::default();
+    let solve = |u: &[[f64; 2]]| {
+        granpack::equilibrium::frictional::solve_from(&bed, &settings, SolverKind::Admm, u)
+    };
+    let e = solve(&[[0.0; 2]; 9]).unwrap_err().to_string();
+    assert!(e.contains("10 disks, 9 given"), "{e}");
+    let mut u = vec![[0.0; 2]; 10];
+    u[3][1] = f64::NAN;
+    assert!(solve(&u).is_err());
+    assert!(
+        granpack::equilibrium::frictional::solve_from(
+            &bed,
+            &settings,
+            SolverKind::Newton,
+            &[[0.0; 2]; 10]
+        )
+        .is_err()
+    );
 }
 
 #[test]

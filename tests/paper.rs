@@ -171,7 +171,7 @@ fn quick_tables_write_every_file_with_plausible_content() {
     }
 
     // Fig. 5: every model was studied; every listed equilibrium is balanced
-    // and was reached by at least one start; frictional has exactly one.
+    // and was reached by at least one start.
     let f5 = csv(&out.join("tables/fig5.csv"));
     for model in ["bonded", "contact", "frictional"] {
         let md = std::fs::read_to_string(out.join("tables/fig5.md")).unwrap();
@@ -184,13 +184,32 @@ fn quick_tables_write_every_file_with_plausible_content() {
         assert!(num(&r["max_residual"]).unwrap() <= 1e-9, "{r:?}");
         assert!(num(&r["starts_reaching"]).unwrap() >= 1.0, "{r:?}");
     }
+    // Frictional starts are loading paths: every one converges here, the
+    // first listed equilibrium is 0 r from itself and the others farther
+    // than the clustering tolerance.
     let friction: Vec<_> = f5.iter().filter(|r| r["model"] == "frictional").collect();
-    assert_eq!(friction.len(), 1, "{friction:?}");
-    assert_eq!(friction[0]["starts_reaching"], friction[0]["starts"]);
+    assert!(!friction.is_empty());
+    let reached: f64 = friction
+        .iter()
+        .map(|r| num(&r["starts_reaching"]).unwrap())
+        .sum();
+    assert_eq!(
+        reached,
+        num(&friction[0]["starts"]).unwrap(),
+        "{friction:?}"
+    );
+    for (k, r) in friction.iter().enumerate() {
+        let d = num(&r["distance_to_first_over_r"]).unwrap();
+        assert!(if k == 0 { d == 0.0 } else { d > 1e-6 }, "{r:?}");
+    }
     let svg = std::fs::read_to_string(out.join("figures/fig5-frictional.svg")).unwrap();
-    // The packing's outlines and the equilibrium's disks.
+    // The packing's outlines and each equilibrium's disks, one panel each.
     let n5 = 20;
-    assert_eq!(svg.matches("<circle").count(), 2 * n5, "panel circles");
+    assert_eq!(
+        svg.matches("<circle").count(),
+        2 * n5 * friction.len().min(6),
+        "panel circles"
+    );
 
     // Scaling: every size has a stage-1 time; a stage-2 cell is a time or says why not.
     for p in csv(&out.join("tables/scaling.csv")) {
@@ -427,5 +446,13 @@ fn full_figure5_runs_every_model() {
         .iter()
         .find(|m| m.model == granpack::Model::Frictional);
     let r = fric.unwrap().report.as_ref().unwrap();
-    assert_eq!(r.equilibria.len(), 1, "{:?}", r.equilibria);
+    // Loading paths reach distinct equilibria; the default solve's (the
+    // statically admissible forces of least energy) is the lowest.
+    assert!(r.equilibria.len() >= 2, "{:?}", r.equilibria);
+    let first = r.equilibria.iter().find(|e| e.first_start == 0).unwrap();
+    assert!(
+        r.equilibria
+            .iter()
+            .all(|e| e.energy >= first.energy * (1.0 - 1e-9))
+    );
 }

@@ -206,16 +206,7 @@ const LP_CHECK_MAX_DISKS: usize = 5_000;
 /// A solver that does not fit the model, or a bed that fails validation.
 /// Non-convergence and infeasibility are a [`Status`], not an error.
 pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> Result<Equilibrium> {
-    if !matches!(solver, SolverKind::Admm | SolverKind::Qp) {
-        return Err(Error::setting(
-            "--solver",
-            format!(
-                "{} does not fit model frictional (use admm or qp)",
-                solver.name()
-            ),
-        ));
-    }
-    bed.validate()?;
+    check(bed, solver)?;
     // The support-tree route first; the re-linearisation with near pairs
     // where it does not apply or does not converge.
     let eq = match Solve::new(bed, settings, solver, NEAR_GAP).run_tree() {
@@ -228,10 +219,80 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
             eq
         }
     };
-    if eq.status != Status::Infeasible {
-        return Ok(eq);
+    Ok(retry_wide_if_infeasible(eq, bed, settings, solver, None))
+}
+
+/// A solver that fits the model, and a valid bed.
+fn check(bed: &Bed, solver: SolverKind) -> Result<()> {
+    if !matches!(solver, SolverKind::Admm | SolverKind::Qp) {
+        return Err(Error::setting(
+            "--solver",
+            format!(
+                "{} does not fit model frictional (use admm or qp)",
+                solver.name()
+            ),
+        ));
     }
-    let wide = Solve::new(bed, settings, solver, WIDE_NEAR_GAP).run();
+    bed.validate()
+}
+
+/// The re-linearisation started from the displacement `start` (m, per
+/// disk) instead of the stage-1 positions, its friction springs unstretched
+/// there: another loading path of the same packing and contact network.
+/// (The support-tree route has no start and is not tried.) Each step's
+/// convex program has unique forces, but the equilibrium the steps settle
+/// in, where no contact slips any further, depends on the path: the
+/// tangential springs carry its history (`multistart` measures how much).
+///
+/// # Errors
+/// As [`solve`], and a start without one finite displacement per disk.
+pub fn solve_from(
+    bed: &Bed,
+    settings: &EquilibriumSettings,
+    solver: SolverKind,
+    start: &[[f64; 2]],
+) -> Result<Equilibrium> {
+    check(bed, solver)?;
+    if start.len() != bed.disks.len() || start.iter().flatten().any(|v| !v.is_finite()) {
+        return Err(Error::setting(
+            "start",
+            format!(
+                "needs one finite displacement per disk ({} disks, {} given)",
+                bed.disks.len(),
+                start.len()
+            ),
+        ));
+    }
+    let mut first = Solve::new(bed, settings, solver, NEAR_GAP);
+    first.u = start.to_vec();
+    let eq = first.run();
+    Ok(retry_wide_if_infeasible(
+        eq,
+        bed,
+        settings,
+        solver,
+        Some(start),
+    ))
+}
+
+/// Where the program with [`NEAR_GAP`] is certified infeasible, the same
+/// solve with near pairs up to [`WIDE_NEAR_GAP`] (from the same start); the
+/// first certificate is kept if that does not converge.
+fn retry_wide_if_infeasible(
+    eq: Equilibrium,
+    bed: &Bed,
+    settings: &EquilibriumSettings,
+    solver: SolverKind,
+    start: Option<&[[f64; 2]]>,
+) -> Equilibrium {
+    if eq.status != Status::Infeasible {
+        return eq;
+    }
+    let mut again = Solve::new(bed, settings, solver, WIDE_NEAR_GAP);
+    if let Some(u) = start {
+        again.u = u.to_vec();
+    }
+    let wide = again.run();
     let (mut kept, note) = if wide.status == Status::Converged {
         let note = json!({ "near_gap": WIDE_NEAR_GAP, "certificate_at_near_gap": eq.diagnostics });
         (wide, note)
@@ -244,7 +305,7 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     if let Some(obj) = kept.diagnostics.as_object_mut() {
         obj.insert("wider_near_pairs".into(), note);
     }
-    Ok(kept)
+    kept
 }
 
 /// State of one solve.
