@@ -691,7 +691,7 @@ pub fn lammps_data(bed: &Bed, start: &[[f64; 2]], top: f64) -> String {
 /// mass class) to settle in reasonable time; it adds no force at rest. A
 /// pour phase of `t_gate` (light drag), then a settling phase (strong drag)
 /// until the kinetic energy per disk, averaged over `window_s`
-/// ([`DEM_KE_SAMPLES`] samples, checked at the end of each window), is
+/// (`DEM_KE_SAMPLES` samples, checked at the end of each window), is
 /// below `ke_ref`, or the wall-clock time reaches `cap_s`; then the drag is
 /// removed and the forces are evaluated once more (`run 0`) for the dump,
 /// so the residual is that of contacts and gravity.

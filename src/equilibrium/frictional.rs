@@ -18,7 +18,7 @@
 //! objective of ~1e-14 that sinks below solver tolerances).
 //!
 //! # Routes
-//! First the *support tree* ([`tree`]): stage 1 made every contact the
+//! First the *support tree* (module `tree`): stage 1 made every contact the
 //! support of one disk, so the program's forces (without gap or history
 //! terms) fix the positions, disk by disk in placement order, with every
 //! overlap exactly `f_n / k_n`; forces and positions alternate until the
@@ -27,7 +27,7 @@
 //!
 //! The first solve of a route:
 //! * [`SolverKind::Qp`]: Clarabel solves the QP (the reference).
-//! * [`SolverKind::Admm`]: the interior-point method of [`ipm`] on the
+//! * [`SolverKind::Admm`]: the interior-point method of module `ipm` on the
 //!   stiffness pattern; where it does not settle (an infeasible or
 //!   degenerate program), Clarabel on beds of up to 5000 disks (its
 //!   certificate in seconds), ADMM on `f = z`, `z` in the cones, with the
@@ -76,16 +76,19 @@
 //!
 //! The creep is what costs: the residual falls 5-20 % a step. Below 1e-2
 //! the next linearisation point is Anderson's mix of the last six
-//! ([`anderson`]) rather than the last solved configuration, with plain
+//! (module `anderson`) rather than the last solved configuration, with plain
 //! steps after any step that does not cut the residual (measured: a
 //! 3000-disk bed in 34 outer steps instead of 59, a 1e4-disk bed in 53
 //! instead of 117).
 
 //! # Displacements
-//! The forces are unique; the displacements are not once contacts open or
-//! slide (a disk left free to roll). Each step takes the least-norm
+//! A step's forces are unique; its displacements are not once contacts open
+//! or slide (a disk left free to roll). Each step takes the least-norm
 //! increment (in scaled `u`, `R theta`) among those that fit its forces;
-//! both routes take the same, so their positions agree too.
+//! both routes take the same, so their positions agree too. The
+//! equilibrium the steps end in is not unique: it depends on the loading
+//! path, which the tangential springs remember ([`solve_from`] starts
+//! another one).
 //!
 //! # Infeasibility
 //! If no admissible forces balance the load the packing cannot stand at this
