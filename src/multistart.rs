@@ -99,6 +99,12 @@ pub struct Equilibrium {
 pub struct MultistartReport {
     /// Starts run.
     pub starts: usize,
+    /// Random displacement of the starts (radii), as run.
+    pub amplitude: f64,
+    /// Seed of the perturbations.
+    pub seed: u64,
+    /// Clustering tolerance (mean radii).
+    pub cluster_tol: f64,
     /// Starts whose solve failed with an error (not counted in any equilibrium).
     pub failed: usize,
     /// Starts whose result did not reach the residual tolerance (not counted either).
@@ -274,6 +280,9 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     }
     Ok(MultistartReport {
         starts: settings.starts,
+        amplitude: settings.amplitude,
+        seed: settings.seed,
+        cluster_tol: settings.cluster_tol,
         failed,
         unconverged,
         equilibria,

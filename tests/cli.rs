@@ -780,3 +780,40 @@ fn extreme_stiffness_and_friction_give_a_valid_bed_or_a_clear_status() {
     let text = std::fs::read_to_string(dir.join("mu0.json")).unwrap();
     assert!(!text.contains("NaN") && !text.contains("inf\""));
 }
+
+/// `multistart` displaces frictional starts at the scale of the overlaps
+/// unless told otherwise (0.05 r breaks its packings), the other models by
+/// 0.05 r, and the report records what it ran.
+#[test]
+fn multistart_picks_the_start_amplitude_by_model_and_records_it() {
+    let dir = tempdir("multistart-amplitude");
+    let o = granpack(
+        &dir,
+        &[
+            "generate", "--n", "20", "--model", "none", "--out", "p.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report = |args: &[&str]| -> serde_json::Value {
+        let mut all = vec!["multistart", "p.json", "--starts", "2", "--out", "ms.json"];
+        all.extend_from_slice(args);
+        let o = granpack(&dir, &all);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ms.json")).unwrap()).unwrap()
+    };
+    let fric = report(&["--model", "frictional"]);
+    assert_eq!(fric["amplitude"], 1e-5);
+    assert_eq!(fric["starts"], 2);
+    assert_eq!(fric["unconverged"], 0, "{fric}");
+    assert_eq!(report(&["--model", "contact"])["amplitude"], 0.05);
+    let chosen = report(&[
+        "--model",
+        "frictional",
+        "--amplitude",
+        "1e-6",
+        "--seed",
+        "7",
+    ]);
+    assert_eq!(chosen["amplitude"], 1e-6);
+    assert_eq!(chosen["seed"], 7);
+}
