@@ -12,6 +12,7 @@
 use rand::RngExt;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::bed::{Bed, Model, Support};
@@ -168,6 +169,32 @@ fn start(bed: &Bed, s: usize, settings: &MultistartSettings) -> Bed {
     out
 }
 
+/// The solve of start `s`. Frictional starts keep the packing and its
+/// contact network and start the re-linearisation from displaced disks
+/// (its friction springs unstretched there); start 0 is the default solve.
+fn solve_start(
+    bed: &Bed,
+    s: usize,
+    settings: &MultistartSettings,
+) -> Result<crate::equilibrium::Equilibrium> {
+    if settings.equilibrium.model == Model::Frictional && s > 0 {
+        let moved = start(bed, s, settings);
+        let u: Vec<[f64; 2]> = bed
+            .disks
+            .iter()
+            .zip(&moved.disks)
+            .map(|(a, b)| [b.x - a.x, b.y - a.y])
+            .collect();
+        let solver = settings
+            .equilibrium
+            .resolved_solver()
+            .expect("a frictional model has a solver");
+        crate::equilibrium::frictional::solve_from(bed, &settings.equilibrium, solver, &u)
+    } else {
+        crate::equilibrium::relax(&start(bed, s, settings), &settings.equilibrium)
+    }
+}
+
 /// Largest distance between a disk's positions in two beds of the same disks (m).
 fn max_distance(a: &Bed, b: &Bed) -> f64 {
     a.disks
@@ -202,28 +229,15 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     }
     settings.equilibrium.validate()?;
     let rmean = bed.disks.iter().map(|d| d.r).sum::<f64>() / bed.disks.len().max(1) as f64;
+    // The starts are independent: solved in parallel, clustered in start
+    // order, so the report does not depend on the thread count.
+    let solved: Vec<Result<crate::equilibrium::Equilibrium>> = (0..settings.starts)
+        .into_par_iter()
+        .map(|s| solve_start(bed, s, settings))
+        .collect();
     let mut found: Vec<(Equilibrium, Bed)> = Vec::new();
     let (mut failed, mut unconverged) = (0, 0);
-    for s in 0..settings.starts {
-        // Frictional starts keep the packing and its contact network and
-        // start the re-linearisation from displaced disks instead (its
-        // friction springs unstretched there); start 0 is the default solve.
-        let result = if settings.equilibrium.model == Model::Frictional && s > 0 {
-            let moved = start(bed, s, settings);
-            let u: Vec<[f64; 2]> = bed
-                .disks
-                .iter()
-                .zip(&moved.disks)
-                .map(|(a, b)| [b.x - a.x, b.y - a.y])
-                .collect();
-            let solver = settings
-                .equilibrium
-                .resolved_solver()
-                .expect("a frictional model has a solver");
-            crate::equilibrium::frictional::solve_from(bed, &settings.equilibrium, solver, &u)
-        } else {
-            crate::equilibrium::relax(&start(bed, s, settings), &settings.equilibrium)
-        };
+    for (s, result) in solved.into_iter().enumerate() {
         let eq = match result {
             Ok(eq) => eq,
             Err(_) => {

@@ -817,3 +817,43 @@ fn multistart_picks_the_start_amplitude_by_model_and_records_it() {
     assert_eq!(chosen["amplitude"], 1e-6);
     assert_eq!(chosen["seed"], 7);
 }
+
+/// The starts are solved in parallel and clustered in start order: the
+/// report is the same byte for byte whatever the thread count.
+#[test]
+fn multistart_reports_the_same_whatever_the_threads() {
+    let dir = tempdir("multistart-threads");
+    let o = granpack(
+        &dir,
+        &[
+            "generate", "--n", "30", "--model", "none", "--out", "p.json",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let run = |model: &str, out: &str, threads: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_granpack"))
+            .current_dir(&dir)
+            .env("RAYON_NUM_THREADS", threads)
+            .args([
+                "multistart",
+                "p.json",
+                "--starts",
+                "4",
+                "--model",
+                model,
+                "--out",
+                out,
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read(dir.join(out)).unwrap()
+    };
+    for model in ["frictional", "bonded"] {
+        assert_eq!(
+            run(model, "one.json", "1"),
+            run(model, "two.json", "2"),
+            "{model}"
+        );
+    }
+}
