@@ -366,11 +366,11 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
         model.name()
     );
     println!(
-        "  k  starts  energy (J)        packing fraction  max residual  minimum  max |u|/r  max |x-x0|/r  status"
+        "  k  starts  energy (J)        packing fraction  max residual  minimum  max |u|/r  max |x-x0|/r  median |f-f0|/f0  status"
     );
     for (k, e) in report.equilibria.iter().enumerate() {
         println!(
-            "{k:>3}  {:>6}  {:<16.9e}  {:<16}  {:<12.3e}  {:<7}  {:<9.3e}  {:<12.3e}  {}",
+            "{k:>3}  {:>6}  {:<16.9e}  {:<16}  {:<12.3e}  {:<7}  {:<9.3e}  {:<12.3e}  {:<16}  {}",
             e.starts,
             e.energy,
             e.packing_fraction
@@ -379,6 +379,8 @@ fn multistart(args: &MultistartArgs) -> Result<ExitCode> {
             e.minimum.map_or("?", |m| if m { "yes" } else { "no" }),
             e.max_displacement_over_r,
             e.distance_to_first_over_r,
+            e.force_difference_to_first
+                .map_or("n/a".into(), |d| format!("{d:.3e}")),
             e.status
         );
     }

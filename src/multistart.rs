@@ -93,6 +93,12 @@ pub struct Equilibrium {
     /// (most visited) equilibrium, over the mean radius: how far apart the
     /// equilibria are (0 for the first).
     pub distance_to_first_over_r: f64,
+    /// Median over the contacts loaded in the first listed equilibrium of
+    /// `|f_n - f_n,first| / f_n,first` (disk and wall contacts; one that is
+    /// not listed here counts as unloaded): how far apart the force
+    /// networks are (0 for the first; `None` when the first has no loaded
+    /// contact).
+    pub force_difference_to_first: Option<f64>,
 }
 
 /// Result of a multistart study.
@@ -195,6 +201,39 @@ fn solve_start(
     }
 }
 
+/// Median relative difference of the normal forces of `b` from those of
+/// `first`, over the contacts loaded in `first`.
+fn median_force_difference(first: &Bed, b: &Bed) -> Option<f64> {
+    use std::collections::HashMap;
+    let pairs: HashMap<(usize, usize), f64> =
+        b.contacts.iter().map(|c| ((c.i, c.j), c.force)).collect();
+    let walls: HashMap<(usize, Wall), f64> = b
+        .wall_contacts
+        .iter()
+        .map(|c| ((c.i, c.wall), c.force))
+        .collect();
+    let mut rel: Vec<f64> = first
+        .contacts
+        .iter()
+        .filter(|c| c.force > 0.0)
+        .map(|c| (pairs.get(&(c.i, c.j)).copied().unwrap_or(0.0) - c.force).abs() / c.force)
+        .chain(
+            first
+                .wall_contacts
+                .iter()
+                .filter(|c| c.force > 0.0)
+                .map(|c| {
+                    (walls.get(&(c.i, c.wall)).copied().unwrap_or(0.0) - c.force).abs() / c.force
+                }),
+        )
+        .collect();
+    if rel.is_empty() {
+        return None;
+    }
+    rel.sort_by(f64::total_cmp);
+    Some(rel[rel.len() / 2])
+}
+
 /// Largest distance between a disk's positions in two beds of the same disks (m).
 fn max_distance(a: &Bed, b: &Bed) -> f64 {
     a.disks
@@ -277,6 +316,7 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
                 minimum: minimum.or_else(|| (eq.status == Status::ZeroModes).then_some(false)),
                 max_displacement_over_r: max_disp,
                 distance_to_first_over_r: 0.0,
+                force_difference_to_first: None,
             },
             relaxed,
         ));
@@ -290,6 +330,7 @@ pub fn run(bed: &Bed, settings: &MultistartSettings) -> Result<MultistartReport>
     if let Some(first) = beds.first() {
         for (e, b) in equilibria.iter_mut().zip(&beds) {
             e.distance_to_first_over_r = max_distance(first, b) / rmean;
+            e.force_difference_to_first = median_force_difference(first, b);
         }
     }
     Ok(MultistartReport {

@@ -1958,14 +1958,14 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
     )?;
     writeln!(
         w,
-        "| model | # | starts reaching it | energy (J) | packing fraction | max residual | minimum (Hessian pos. def.) | max disk displacement / r | max distance to #0 / r | solver status |"
+        "| model | # | starts reaching it | energy (J) | packing fraction | max residual | minimum (Hessian pos. def.) | max disk displacement / r | max distance to #0 / r | median normal-force difference to #0 | solver status |"
     )?;
-    writeln!(w, "|---|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(w, "|---|---|---|---|---|---|---|---|---|---|---|")?;
     for m in &f.models {
         match &m.report {
             Ok(r) if r.equilibria.is_empty() => writeln!(
                 w,
-                "| {} | - | none of {} ({} not converged, {} failed) | | | | | | | |",
+                "| {} | - | none of {} ({} not converged, {} failed) | | | | | | | | |",
                 m.model.name(),
                 r.starts,
                 r.unconverged,
@@ -1975,7 +1975,7 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                 for (k, e) in r.equilibria.iter().enumerate() {
                     writeln!(
                         w,
-                        "| {} | {k} | {} of {} | {:.6e} | {} | {:.1e} | {} | {:.2e} | {:.2e} | {} |",
+                        "| {} | {k} | {} of {} | {:.6e} | {} | {:.1e} | {} | {:.2e} | {:.2e} | {} | {} |",
                         m.model.name(),
                         e.starts,
                         r.starts,
@@ -1987,11 +1987,13 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                             .map_or("not reported", |x| if x { "yes" } else { "no" }),
                         e.max_displacement_over_r,
                         e.distance_to_first_over_r,
+                        e.force_difference_to_first
+                            .map_or("n/a".into(), |d| format!("{:.1} %", 100.0 * d)),
                         e.status
                     )?;
                 }
             }
-            Err(e) => writeln!(w, "| {} | - | error: {e} | | | | | | | |", m.model.name())?,
+            Err(e) => writeln!(w, "| {} | - | error: {e} | | | | | | | | |", m.model.name())?,
         }
     }
     writeln!(
@@ -2035,14 +2037,14 @@ pub fn write_fig5_md(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
 pub fn write_fig5_csv(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(
         w,
-        "model,equilibrium,starts_reaching,starts,unconverged,failed,energy_j,packing_fraction,max_residual,minimum,max_displacement_over_r,distance_to_first_over_r,status"
+        "model,equilibrium,starts_reaching,starts,unconverged,failed,energy_j,packing_fraction,max_residual,minimum,max_displacement_over_r,distance_to_first_over_r,force_difference_to_first,status"
     )?;
     for m in &f.models {
         if let Ok(r) = &m.report {
             for (k, e) in r.equilibria.iter().enumerate() {
                 writeln!(
                     w,
-                    "{},{k},{},{},{},{},{:?},{},{:?},{},{:?},{:?},{}",
+                    "{},{k},{},{},{},{},{:?},{},{:?},{},{:?},{:?},{},{}",
                     m.model.name(),
                     e.starts,
                     r.starts,
@@ -2055,6 +2057,8 @@ pub fn write_fig5_csv(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                     e.minimum.map_or(String::new(), |x| x.to_string()),
                     e.max_displacement_over_r,
                     e.distance_to_first_over_r,
+                    e.force_difference_to_first
+                        .map_or(String::new(), |d| format!("{d:?}")),
                     e.status
                 )?;
             }
@@ -2102,13 +2106,30 @@ fn write_fig5_findings(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                     .iter()
                     .map(|e| e.distance_to_first_over_r)
                     .fold(0.0, f64::max);
+                let forces = r
+                    .equilibria
+                    .iter()
+                    .skip(1)
+                    .filter_map(|e| e.force_difference_to_first)
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), d| {
+                        (a.min(d), b.max(d))
+                    });
+                let force_text = if forces.0.is_finite() {
+                    format!(
+                        ", their normal forces a median {:.1}-{:.1} % from its",
+                        100.0 * forces.0,
+                        100.0 * forces.1
+                    )
+                } else {
+                    String::new()
+                };
                 if d <= 1 {
                     format!(
                         "{d} equilibrium from {conv} converged starts: no path dependence seen at this size and amplitude"
                     )
                 } else {
                     format!(
-                        "{d} distinct equilibria from {conv} converged starts, up to {apart:.2e} r from the first listed, energies {:.4e} to {:.4e} J; {}. Each step's convex program has unique forces, but the equilibrium depends on the loading path (the tangential springs carry it): the uniqueness a strictly convex problem suggests does not hold for the bed",
+                        "{d} distinct equilibria from {conv} converged starts, up to {apart:.2e} r from the first listed{force_text}, energies {:.4e} to {:.4e} J; {}. Each step's convex program has unique forces, but the equilibrium depends on the loading path (the tangential springs carry it): the uniqueness a strictly convex problem suggests does not hold for the bed",
                         e_range.0,
                         e_range.1,
                         if lowest {

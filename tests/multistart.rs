@@ -51,8 +51,11 @@ fn frictional_starts_are_loading_paths_to_distinct_equilibria() {
         assert!(e.max_displacement_over_r < 1e-3, "{e:?}");
     }
     assert_eq!(report.equilibria[0].distance_to_first_over_r, 0.0);
+    assert_eq!(report.equilibria[0].force_difference_to_first, Some(0.0));
     for e in &report.equilibria[1..] {
         assert!(e.distance_to_first_over_r > settings.cluster_tol, "{e:?}");
+        // The force networks differ, not only the positions.
+        assert!(e.force_difference_to_first.unwrap() > 1e-3, "{e:?}");
     }
 }
 
