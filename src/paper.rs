@@ -2133,7 +2133,7 @@ fn write_fig5_findings(f: &Fig5, w: &mut dyn Write) -> std::io::Result<()> {
                         e_range.0,
                         e_range.1,
                         if lowest {
-                            "the default solve's (start 0) has the least energy, as the statically admissible forces of least complementary energy should"
+                            "the default solve's (start 0) has the least energy (where the support tree serves, its forces are the admissible ones of least complementary energy, so none can be lower)"
                         } else {
                             "the default solve's (start 0) is not the least energy one"
                         }
