@@ -14,6 +14,25 @@ fn packing(n: usize) -> granpack::Bed {
     stage1(&s).unwrap()
 }
 
+/// A frictional study of the 30-disk packing in which every start converges.
+fn frictional_study(
+    starts: usize,
+    amplitude: f64,
+) -> (granpack::multistart::MultistartReport, MultistartSettings) {
+    let settings = MultistartSettings {
+        starts,
+        amplitude,
+        equilibrium: EquilibriumSettings {
+            model: Model::Frictional,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let report = run(&packing(30), &settings).unwrap();
+    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    (report, settings)
+}
+
 /// Frictional starts are loading paths: the re-linearisation from displaced
 /// disks, its friction springs unstretched there. Each converges to a
 /// verified equilibrium of the same packing; they differ (the tangential
@@ -23,18 +42,7 @@ fn packing(n: usize) -> granpack::Bed {
 /// equilibria from 4 starts, energies 4.56e-14 to 6.57e-14 J).
 #[test]
 fn frictional_starts_are_loading_paths_to_distinct_equilibria() {
-    let bed = packing(30);
-    let settings = MultistartSettings {
-        starts: 4,
-        amplitude: default_amplitude(Model::Frictional),
-        equilibrium: EquilibriumSettings {
-            model: Model::Frictional,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let report = run(&bed, &settings).unwrap();
-    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    let (report, settings) = frictional_study(4, default_amplitude(Model::Frictional));
     assert!(report.equilibria.len() >= 2, "{:?}", report.equilibria);
     let least = report
         .equilibria
@@ -65,18 +73,7 @@ fn frictional_starts_are_loading_paths_to_distinct_equilibria() {
 /// serves (its forces carry no spring history).
 #[test]
 fn unperturbed_frictional_starts_reach_one_equilibrium() {
-    let bed = packing(30);
-    let settings = MultistartSettings {
-        starts: 3,
-        amplitude: 0.0,
-        equilibrium: EquilibriumSettings {
-            model: Model::Frictional,
-            ..Default::default()
-        },
-        ..Default::default()
-    };
-    let report = run(&bed, &settings).unwrap();
-    assert_eq!(report.failed + report.unconverged, 0, "{report:?}");
+    let (report, _) = frictional_study(3, 0.0);
     assert_eq!(report.equilibria.len(), 2, "{:?}", report.equilibria);
     assert_eq!(report.equilibria[0].starts, 2);
     assert_eq!(report.equilibria[1].first_start, 0);
