@@ -781,19 +781,24 @@ fn extreme_stiffness_and_friction_give_a_valid_bed_or_a_clear_status() {
     assert!(!text.contains("NaN") && !text.contains("inf\""));
 }
 
+/// A fresh directory holding the stage-1 packing `p.json` of `n` disks.
+fn packing_dir(name: &str, n: usize) -> PathBuf {
+    let dir = tempdir(name);
+    let n = n.to_string();
+    let o = granpack(
+        &dir,
+        &["generate", "--n", &n, "--model", "none", "--out", "p.json"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    dir
+}
+
 /// `multistart` displaces frictional starts at the scale of the overlaps
 /// unless told otherwise (0.05 r breaks its packings), the other models by
 /// 0.05 r, and the report records what it ran.
 #[test]
 fn multistart_picks_the_start_amplitude_by_model_and_records_it() {
-    let dir = tempdir("multistart-amplitude");
-    let o = granpack(
-        &dir,
-        &[
-            "generate", "--n", "20", "--model", "none", "--out", "p.json",
-        ],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = packing_dir("multistart-amplitude", 20);
     let report = |args: &[&str]| -> serde_json::Value {
         let mut all = vec!["multistart", "p.json", "--starts", "2", "--out", "ms.json"];
         all.extend_from_slice(args);
@@ -822,14 +827,7 @@ fn multistart_picks_the_start_amplitude_by_model_and_records_it() {
 /// report is the same byte for byte whatever the thread count.
 #[test]
 fn multistart_reports_the_same_whatever_the_threads() {
-    let dir = tempdir("multistart-threads");
-    let o = granpack(
-        &dir,
-        &[
-            "generate", "--n", "30", "--model", "none", "--out", "p.json",
-        ],
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = packing_dir("multistart-threads", 30);
     let run = |model: &str, out: &str, threads: &str| {
         let o = Command::new(env!("CARGO_BIN_EXE_granpack"))
             .current_dir(&dir)

@@ -90,7 +90,8 @@ fn a_frictional_start_must_give_every_disk_a_finite_displacement() {
     assert!(e.contains("10 disks, 9 given"), "{e}");
     let mut u = vec![[0.0; 2]; 10];
     u[3][1] = f64::NAN;
-    assert!(solve(&u).is_err());
+    let e = solve(&u).unwrap_err().to_string();
+    assert!(e.contains("disk 3"), "{e}");
     assert!(
         granpack::equilibrium::frictional::solve_from(
             &bed,

@@ -215,7 +215,7 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     let eq = match Solve::new(bed, settings, solver, NEAR_GAP).run_tree() {
         Ok(eq) => return Ok(eq),
         Err(why) => {
-            let mut eq = Solve::new(bed, settings, solver, NEAR_GAP).run();
+            let mut eq = relinearise(bed, settings, solver, NEAR_GAP, None);
             if let Some(obj) = eq.diagnostics.as_object_mut() {
                 obj.insert("support_tree_declined".into(), json!(why));
             }
@@ -256,19 +256,26 @@ pub fn solve_from(
     start: &[[f64; 2]],
 ) -> Result<Equilibrium> {
     check(bed, solver)?;
-    if start.len() != bed.disks.len() || start.iter().flatten().any(|v| !v.is_finite()) {
+    if start.len() != bed.disks.len() {
         return Err(Error::setting(
             "start",
             format!(
-                "needs one finite displacement per disk ({} disks, {} given)",
+                "needs one displacement per disk ({} disks, {} given)",
                 bed.disks.len(),
                 start.len()
             ),
         ));
     }
-    let mut first = Solve::new(bed, settings, solver, NEAR_GAP);
-    first.u = start.to_vec();
-    let eq = first.run();
+    if let Some(k) = start
+        .iter()
+        .position(|u| !u[0].is_finite() || !u[1].is_finite())
+    {
+        return Err(Error::setting(
+            "start",
+            format!("disk {k}'s displacement is not finite"),
+        ));
+    }
+    let eq = relinearise(bed, settings, solver, NEAR_GAP, Some(start));
     Ok(retry_wide_if_infeasible(
         eq,
         bed,
@@ -276,6 +283,22 @@ pub fn solve_from(
         solver,
         Some(start),
     ))
+}
+
+/// The re-linearisation with near pairs up to `gap`, from the stage-1
+/// positions or from the displacement `start`.
+fn relinearise(
+    bed: &Bed,
+    settings: &EquilibriumSettings,
+    solver: SolverKind,
+    gap: f64,
+    start: Option<&[[f64; 2]]>,
+) -> Equilibrium {
+    let mut solve = Solve::new(bed, settings, solver, gap);
+    if let Some(u) = start {
+        solve.u = u.to_vec();
+    }
+    solve.run()
 }
 
 /// Where the program with [`NEAR_GAP`] is certified infeasible, the same
@@ -291,11 +314,7 @@ fn retry_wide_if_infeasible(
     if eq.status != Status::Infeasible {
         return eq;
     }
-    let mut again = Solve::new(bed, settings, solver, WIDE_NEAR_GAP);
-    if let Some(u) = start {
-        again.u = u.to_vec();
-    }
-    let wide = again.run();
+    let wide = relinearise(bed, settings, solver, WIDE_NEAR_GAP, start);
     let (mut kept, note) = if wide.status == Status::Converged {
         let note = json!({ "near_gap": WIDE_NEAR_GAP, "certificate_at_near_gap": eq.diagnostics });
         (wide, note)
