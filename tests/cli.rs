@@ -172,9 +172,11 @@ fn a_failing_run_leaves_an_earlier_result_untouched() {
 
 /// A frictional bed stopped before it converged names the disks to look at:
 /// the worst balanced and the farthest moved. On this bed after one
-/// re-linearisation both are led by disk 433, a light disk in a nearly
-/// straight chain of sticking contacts (README, "What unravels exponential
-/// 2000 seed 2").
+/// re-linearisation the farthest moved is disk 433, a light disk in a
+/// nearly straight chain of sticking contacts (README, "What unravels
+/// exponential 2000 seed 2"), and the worst balanced disk 1458 (until
+/// session 15, when the increment stopped dilating sliding contacts, 433
+/// led both lists).
 #[test]
 fn a_bed_stopped_before_equilibrium_names_its_worst_disks() {
     let dir = tempdir("worst-disks");
@@ -198,7 +200,7 @@ fn a_bed_stopped_before_equilibrium_names_its_worst_disks() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(3), "{out}");
     assert!(
-        out.contains("worst balanced: 433 (") && out.contains("largest moves: 433 ("),
+        out.contains("worst balanced: 1458 (") && out.contains("largest moves: 433 ("),
         "{out}"
     );
     let bed = granpack::io::read_bed(&dir.join("b.json")).unwrap();

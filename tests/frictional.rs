@@ -363,6 +363,18 @@ fn admm_and_clarabel_agree_on_a_3000_disk_bed_through_the_re_linearisation() {
 /// falling back to ADMM (the slow path: 35-70 s a step at 1e4 disks, where
 /// the solve did not finish before).
 fn converges_by_re_linearisation_without_admm(n: usize, seed: u64) -> Equilibrium {
+    let eq = converges_by_re_linearisation(n, seed);
+    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    assert!(
+        steps.iter().all(|e| e.get("admm_iterations").is_none()),
+        "{:#}",
+        eq.diagnostics
+    );
+    eq
+}
+
+/// Converged and verified through the re-linearisation, whatever solved its steps.
+fn converges_by_re_linearisation(n: usize, seed: u64) -> Equilibrium {
     let b = stage1_bed(n, seed);
     let eq = solve(&b, SolverKind::Admm);
     assert_sound(&b, &eq);
@@ -370,11 +382,6 @@ fn converges_by_re_linearisation_without_admm(n: usize, seed: u64) -> Equilibriu
     assert!(
         d["outer_iterations"].is_u64(),
         "not the re-linearisation: {d:#}"
-    );
-    let steps = d["steps"].as_array().expect("a step log");
-    assert!(
-        steps.iter().all(|e| e.get("admm_iterations").is_none()),
-        "{d:#}"
     );
     assert_verifies(&b, &eq);
     eq
@@ -389,9 +396,12 @@ fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
 /// step, held the residual near 5e-5 until the step cap (200 steps; plain
 /// steps converge in 34). With the cool-down after a drop it converges in
 /// ~35 steps, and the stall guard would end the mixing if it stalled again.
+/// (Since session 15 one of its 21 steps, whose polishes from the interior
+/// point's and from Clarabel's classes cycle, is settled by ADMM: 312
+/// iterations.)
 #[test]
 fn the_2000_disk_bed_where_the_mixing_stalled_converges() {
-    let eq = converges_by_re_linearisation_without_admm(2000, 1);
+    let eq = converges_by_re_linearisation(2000, 1);
     let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
     assert!(steps < 100, "{steps} steps: {:#}", eq.diagnostics);
 }
@@ -605,6 +615,17 @@ fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
 #[test]
 fn a_bimodal_bed_whose_light_floor_disks_roll_aside_converges() {
     converges_and_verifies(&bernoulli_stage1_bed(16312908901713405192));
+}
+
+/// Table 2's bernoulli runs 16 and 18 ended at the 200-step cap from
+/// session 9 to 14 (residuals 3.6e-2 and 0.18 m g), taking the convex
+/// program's increments, which dilate every sliding contact by mu times
+/// its slip. With the increment compatible with each step's forces (no
+/// dilatancy) both converge.
+#[test]
+fn the_bimodal_beds_whose_dilated_contacts_let_a_light_disk_fall_converge() {
+    converges_and_verifies(&bernoulli_stage1_bed(7532132519142351463));
+    converges_and_verifies(&bernoulli_stage1_bed(2526727519677639171));
 }
 
 /// The default 2e4-disk bed cannot stand at mu = tan 30 deg: one light disk

@@ -496,6 +496,25 @@ impl<'a> Solve<'a> {
                     break;
                 }
             };
+            // The step's forces, but not its increment: the convex
+            // program's multipliers dilate every sliding contact by mu times
+            // its slip (measured on the default 3e4-disk bed: a contact
+            // carrying 160 times its disk's weight opened by 340 times the
+            // overlap its force asks for in the first step, and two disks
+            // on it then rolled off by 2 r). The increment taken is the one
+            // compatible with the forces without dilatancy.
+            let mut pol = pol;
+            match self
+                .stiffness(&p)
+                .and_then(|stiff| problem::compatible_increment(&p, stiff, &pol.classes, &pol.f))
+            {
+                Ok(delta) => pol.delta = delta,
+                Err(e) => {
+                    status = Status::NumericalFailure;
+                    extra = json!({ "failure": e });
+                    break;
+                }
+            }
             // Apply the increment.
             for (k, d) in self.bed.disks.iter().enumerate() {
                 self.u[k][0] += pol.delta[3 * k] * self.length;
@@ -571,7 +590,7 @@ impl<'a> Solve<'a> {
             "n_links": self.links.len(),
             "n_potential": self.links.iter().filter(|l| l.potential).count(),
             "factor_nnz": self.stiff.as_ref().map(|s| s.factor_nnz()),
-            "displacements": "least-norm increment (scaled u, R theta) per re-linearisation",
+            "displacements": "per re-linearisation, the increment compatible with its forces (least squares, no dilatancy)",
             "time_s": start.elapsed().as_secs_f64(),
         });
         if let (Some(obj), Some(more)) = (diag.as_object_mut(), extra.as_object()) {
@@ -1048,8 +1067,16 @@ impl<'a> Solve<'a> {
             // step to ADMM, 35-70 s each.
             self.log
                 .push(json!({ "inexact_step": true, "ipm_merit": sol.merit }));
+            // Its forces are inside the cones to the solve's accuracy only;
+            // with the compatible increment such a step can end the solve,
+            // and the forces listed must be admissible.
+            let mut f = sol.f;
+            for fc in f.chunks_mut(2) {
+                fc[0] = fc[0].max(0.0);
+                fc[1] = fc[1].clamp(-p.mu * fc[0], p.mu * fc[0]);
+            }
             return Some(Step::Solved(Polished {
-                f: sol.f,
+                f,
                 delta: sol.delta,
                 classes: sol.classes,
                 rounds: 0,
@@ -1267,7 +1294,11 @@ impl<'a> Solve<'a> {
         let mut wall_contacts = Vec::new();
         let (mut loaded, mut at_limit, mut open, mut listed) = (0usize, 0usize, 0usize, 0usize);
         for (l, f) in self.links.iter().zip(&self.force) {
-            let (fn_, ft) = (f[0].max(0.0), f[1]);
+            // A sticking force the polish accepted on its cone's edge within
+            // round-off (1e-12 of its force or of its lighter disk's weight)
+            // is listed on the edge: the file's forces are admissible.
+            let fn_ = f[0].max(0.0);
+            let ft = f[1].clamp(-bed.material.mu * fn_, bed.material.mu * fn_);
             if l.potential && fn_ <= 0.0 {
                 continue;
             }

@@ -397,3 +397,101 @@ fn contact_scale(p: &Problem, c: usize) -> f64 {
         si.min(p.scale[j])
     }
 }
+
+/// The increment compatible with forces `f` without dilatancy: least
+/// squares of every loaded contact's overlap against `f_n` and every
+/// sticking contact's stretch against `f_t / kappa` (sliding contacts slip
+/// freely), refined on one factorisation; an open contact that it would
+/// close is held at touching, and the solve repeated. Least-norm along
+/// mechanisms.
+pub(crate) fn compatible_increment(
+    p: &Problem,
+    stiff: &mut super::factor::Stiffness,
+    classes: &[Class],
+    f: &[f64],
+) -> Result<Vec<f64>, String> {
+    let (nc, nd) = (p.n_contacts(), 3 * p.op.n_disks);
+    let kappa = p.kappa;
+    let mut blocks: Vec<[f64; 3]> = classes
+        .iter()
+        .map(|c| match *c {
+            Class::Stick => [1.0, 0.0, kappa],
+            Class::Slide(_) | Class::Guard => [1.0, 0.0, 0.0],
+            Class::Open => [0.0; 3],
+        })
+        .collect();
+    let mut delta = vec![0.0; nd];
+    let mut g = vec![0.0; 2 * nc];
+    for _ in 0..COMPATIBLE_ROUNDS {
+        solve_compatible(p, stiff, &blocks, f, &mut delta, &mut g)?;
+        let mut closed = false;
+        for c in 0..nc {
+            // Open contacts carry no force: one that the increment closes
+            // (trial normal force above round-off) is held at touching.
+            if classes[c] == Class::Open
+                && blocks[c][0] == 0.0
+                && -(p.a[2 * c] + g[2 * c]) > 1e-12 * contact_scale(p, c)
+            {
+                blocks[c] = [1.0, 0.0, 0.0];
+                closed = true;
+            }
+        }
+        if !closed {
+            break;
+        }
+    }
+    Ok(delta)
+}
+
+/// Open contacts closed in turn by [`compatible_increment`], at most.
+const COMPATIBLE_ROUNDS: usize = 8;
+
+/// One least-squares solve of [`compatible_increment`] for the weights
+/// `blocks`; leaves `g = B^T delta`.
+fn solve_compatible(
+    p: &Problem,
+    stiff: &mut super::factor::Stiffness,
+    blocks: &[[f64; 3]],
+    f: &[f64],
+    delta: &mut [f64],
+    g: &mut [f64],
+) -> Result<(), String> {
+    let (nc, nd) = (p.n_contacts(), 3 * p.op.n_disks);
+    let kappa = p.kappa;
+    stiff.factor_blocks(&p.op, blocks, REL_SHIFT)?;
+    // K delta = -B M (a + (f_n, f_t / kappa)), K = B M B^T.
+    let mut w = vec![0.0; 2 * nc];
+    for c in 0..nc {
+        w[2 * c] = blocks[c][0] * (p.a[2 * c] + f[2 * c]);
+        w[2 * c + 1] = blocks[c][2] * (p.a[2 * c + 1] + f[2 * c + 1] / kappa);
+    }
+    let mut rhs = vec![0.0; nd];
+    p.op.apply(&w, &mut rhs);
+    rhs.iter_mut().for_each(|v| *v = -*v);
+    let bmax = rhs.iter().fold(1e-300f64, |m, v| m.max(v.abs()));
+    delta.iter_mut().for_each(|v| *v = 0.0);
+    let mut r = rhs.clone();
+    let mut kd = vec![0.0; nd];
+    for _ in 0..REFINE_STEPS {
+        stiff.solve_in_place(&mut r);
+        for (d, s) in delta.iter_mut().zip(&r) {
+            *d += s;
+        }
+        p.op.apply_t(delta, g);
+        for c in 0..nc {
+            w[2 * c] = blocks[c][0] * g[2 * c];
+            w[2 * c + 1] = blocks[c][2] * g[2 * c + 1];
+        }
+        p.op.apply(&w, &mut kd);
+        let mut rn = 0.0f64;
+        for ((ri, b), k) in r.iter_mut().zip(&rhs).zip(&kd) {
+            *ri = b - k;
+            rn = rn.max(ri.abs());
+        }
+        if rn <= 1e-13 * bmax {
+            break;
+        }
+    }
+    p.op.apply_t(delta, g);
+    Ok(())
+}

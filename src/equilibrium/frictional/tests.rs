@@ -417,3 +417,84 @@ fn a_polish_on_the_previous_geometrys_factor_gives_the_fresh_polishs_forces() {
         diff / fmax
     );
 }
+
+/// The increment compatible with a step's forces: where no contact slides
+/// it is the convex program's own increment; where contacts slide it fits
+/// the overlaps and sticking stretches the forces ask for at least as well
+/// as the program's increment, which dilates the sliding contacts.
+#[test]
+fn the_compatible_increment_fits_the_forces_without_dilatancy() {
+    use super::problem::{PolishOptions, compatible_increment, polish};
+    use super::{IPM_EPS, IPM_MAX_ITER, Solve, SolverKind, factor::Stiffness, ipm};
+    let bed = stage1_bed(300);
+    let settings = crate::equilibrium::EquilibriumSettings::default();
+    let solve = Solve::new(&bed, &settings, SolverKind::Admm, super::NEAR_GAP);
+    let p = solve.linearise();
+    let nc = p.n_contacts();
+    let mut stiff = Stiffness::new(&p.op).expect("pattern");
+    let opts = PolishOptions {
+        max_rounds: 30,
+        target: 1e-12,
+        strict: true,
+        reuse: false,
+    };
+    // Misfit of the overlaps (loaded contacts) and stretches (sticking ones).
+    let misfit = |classes: &[Class], f: &[f64], delta: &[f64]| {
+        let mut g = vec![0.0; 2 * nc];
+        p.op.apply_t(delta, &mut g);
+        (0..nc)
+            .map(|c| {
+                let normal = match classes[c] {
+                    Class::Open => 0.0,
+                    _ => (p.a[2 * c] + g[2 * c] + f[2 * c]).powi(2),
+                };
+                let tangential = match classes[c] {
+                    Class::Stick => {
+                        p.kappa * (p.a[2 * c + 1] + g[2 * c + 1] + f[2 * c + 1] / p.kappa).powi(2)
+                    }
+                    _ => 0.0,
+                };
+                normal + tangential
+            })
+            .sum::<f64>()
+    };
+    // All sticking: one compatible increment, the program's.
+    let one_round = PolishOptions {
+        max_rounds: 1,
+        ..opts
+    };
+    let stick = polish(&p, &mut stiff, vec![Class::Stick; nc], one_round).expect("factorable");
+    assert!(stick.classes.iter().all(|c| *c == Class::Stick));
+    let compatible =
+        compatible_increment(&p, &mut stiff, &stick.classes, &stick.f).expect("factorable");
+    let dmax = stick.delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let diff = compatible
+        .iter()
+        .zip(&stick.delta)
+        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    assert!(
+        diff <= 1e-8 * dmax,
+        "increments differ by {:e}",
+        diff / dmax
+    );
+    // Within the cones: the program's increment dilates what slides.
+    let sol = ipm::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("factorable");
+    let cone = polish(&p, &mut stiff, sol.classes, opts).expect("factorable");
+    assert!(cone.converged);
+    let sliding = cone
+        .classes
+        .iter()
+        .filter(|c| matches!(c, Class::Slide(_)))
+        .count();
+    assert!(sliding > 0, "no contact slides: the check below is empty");
+    let compatible =
+        compatible_increment(&p, &mut stiff, &cone.classes, &cone.f).expect("factorable");
+    let (fit, program) = (
+        misfit(&cone.classes, &cone.f, &compatible),
+        misfit(&cone.classes, &cone.f, &cone.delta),
+    );
+    assert!(
+        fit <= program * (1.0 + 1e-9) && fit < 0.5 * program,
+        "misfit {fit:e} against the program's {program:e}"
+    );
+}
