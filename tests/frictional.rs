@@ -601,6 +601,9 @@ fn converges_and_verifies(b: &Bed) {
 /// `verify`'s tolerances: one contact's friction (disks 400 and 427)
 /// exceeds `mu f_n` by 4.9e-12 of it, within verify's 1e-9 but above
 /// `assert_sound`'s 1e-12.
+/// It is also the bed that needs the compatible increment to hold open
+/// contacts at touching: without that hold one disk was pushed into
+/// another by 0.126 r and the bed ended at the ADMM cap.
 #[test]
 fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
     converges_and_verifies(&bernoulli_stage1_bed(3840741419012094145));

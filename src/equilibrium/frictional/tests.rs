@@ -497,4 +497,15 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
         fit <= program * (1.0 + 1e-9) && fit < 0.5 * program,
         "misfit {fit:e} against the program's {program:e}"
     );
+    // Open contacts (the near pairs among them) stay open or touch. (The
+    // hold at touching is what the bernoulli bed of seed
+    // 3840741419012094145 needs: `tests/frictional.rs`.)
+    let mut g = vec![0.0; 2 * nc];
+    p.op.apply_t(&compatible, &mut g);
+    let fmax = cone.f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let deepest = (0..nc)
+        .filter(|&c| cone.classes[c] == Class::Open)
+        .map(|c| -(p.a[2 * c] + g[2 * c]))
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!(deepest <= 1e-9 * fmax, "an open contact closes by {deepest:e}");
 }
