@@ -35,6 +35,21 @@ pub(crate) enum Class {
     Guard,
 }
 
+/// Contact blocks with a contact's springs where it holds and none where it
+/// slips: both springs sticking, the normal one alone sliding or guarded,
+/// none open. The non-associated solve's preconditioner and the weights of
+/// the compatible increment.
+pub(crate) fn slip_free_blocks(classes: &[Class], kappa: f64) -> Vec<[f64; 3]> {
+    classes
+        .iter()
+        .map(|class| match *class {
+            Class::Stick => [1.0, 0.0, kappa],
+            Class::Slide(_) | Class::Guard => [1.0, 0.0, 0.0],
+            Class::Open => [0.0; 3],
+        })
+        .collect()
+}
+
 /// A factorisable reduced system: assemble for a class set, then solve.
 pub(crate) trait Reduced {
     /// Assembles the system of `classes` (plus a relative diagonal shift) and factors it.
@@ -541,17 +556,9 @@ impl Reduced for NonAssociated<'_> {
         self.classes.clear();
         self.classes.extend_from_slice(classes);
         (self.mu, self.kappa) = (mu, kappa);
-        let precond: Vec<[f64; 3]> = classes
-            .iter()
-            .map(|class| match *class {
-                Class::Stick => [1.0, 0.0, kappa],
-                // Normal springs only: measured at 3000 disks, 4x fewer
-                // GMRES iterations than the associated (rank-one cone
-                // face) block.
-                Class::Slide(_) | Class::Guard => [1.0, 0.0, 0.0],
-                Class::Open => [0.0; 3],
-            })
-            .collect();
+        // Measured at 3000 disks: 4x fewer GMRES iterations than with the
+        // associated (rank-one cone face) block for sliding contacts.
+        let precond = slip_free_blocks(classes, kappa);
         self.stiff.factor_blocks(op, &precond, rel_shift)
     }
 

@@ -401,7 +401,7 @@ fn contact_scale(p: &Problem, c: usize) -> f64 {
 /// The increment compatible with forces `f` without dilatancy: least
 /// squares of every loaded contact's overlap against `f_n` and every
 /// sticking contact's stretch against `f_t / kappa` (sliding contacts slip
-/// freely), refined on one factorisation; an open contact that it would
+/// freely), each solve refined on its factorisation; an open contact that it would
 /// close is held at touching, and the solve repeated. Least-norm along
 /// mechanisms.
 pub(crate) fn compatible_increment(
@@ -411,15 +411,7 @@ pub(crate) fn compatible_increment(
     f: &[f64],
 ) -> Result<Vec<f64>, String> {
     let (nc, nd) = (p.n_contacts(), 3 * p.op.n_disks);
-    let kappa = p.kappa;
-    let mut blocks: Vec<[f64; 3]> = classes
-        .iter()
-        .map(|c| match *c {
-            Class::Stick => [1.0, 0.0, kappa],
-            Class::Slide(_) | Class::Guard => [1.0, 0.0, 0.0],
-            Class::Open => [0.0; 3],
-        })
-        .collect();
+    let mut blocks = super::factor::slip_free_blocks(classes, p.kappa);
     let mut delta = vec![0.0; nd];
     let mut g = vec![0.0; 2 * nc];
     for _ in 0..COMPATIBLE_ROUNDS {

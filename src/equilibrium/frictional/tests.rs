@@ -507,5 +507,8 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
         .filter(|&c| cone.classes[c] == Class::Open)
         .map(|c| -(p.a[2 * c] + g[2 * c]))
         .fold(f64::NEG_INFINITY, f64::max);
-    assert!(deepest <= 1e-9 * fmax, "an open contact closes by {deepest:e}");
+    assert!(
+        deepest <= 1e-9 * fmax,
+        "an open contact closes by {deepest:e}"
+    );
 }
