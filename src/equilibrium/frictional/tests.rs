@@ -405,12 +405,8 @@ fn a_polish_on_the_previous_geometrys_factor_gives_the_fresh_polishs_forces() {
     assert_eq!(stiff.factorisations, before, "the reused round factorised");
     let fresh = polish(&p1, &mut stiff, first.classes, opts(false)).expect("factorable");
     assert!(reused.converged && fresh.converged);
-    let fmax = fresh.f.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-    let diff = reused
-        .f
-        .iter()
-        .zip(&fresh.f)
-        .fold(0.0f64, |a, (x, y)| a.max((x - y).abs()));
+    let fmax = largest(&fresh.f);
+    let diff = largest_difference(&reused.f, &fresh.f);
     assert!(
         diff <= 1e-9 * fmax,
         "forces differ by {:e} of the largest",
@@ -467,11 +463,8 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
     assert!(stick.classes.iter().all(|c| *c == Class::Stick));
     let compatible =
         compatible_increment(&p, &mut stiff, &stick.classes, &stick.f).expect("factorable");
-    let dmax = stick.delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let diff = compatible
-        .iter()
-        .zip(&stick.delta)
-        .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    let dmax = largest(&stick.delta);
+    let diff = largest_difference(&compatible, &stick.delta);
     assert!(
         diff <= 1e-8 * dmax,
         "increments differ by {:e}",
@@ -502,7 +495,7 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
     // 3840741419012094145 needs: `tests/frictional.rs`.)
     let mut g = vec![0.0; 2 * nc];
     p.op.apply_t(&compatible, &mut g);
-    let fmax = cone.f.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let fmax = largest(&cone.f);
     let deepest = (0..nc)
         .filter(|&c| cone.classes[c] == Class::Open)
         .map(|c| -(p.a[2 * c] + g[2 * c]))
@@ -511,4 +504,16 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
         deepest <= 1e-9 * fmax,
         "an open contact closes by {deepest:e}"
     );
+}
+
+/// Largest magnitude of `v`.
+fn largest(v: &[f64]) -> f64 {
+    v.iter().fold(0.0f64, |m, x| m.max(x.abs()))
+}
+
+/// Largest magnitude of `a - b`, entry by entry.
+fn largest_difference(a: &[f64], b: &[f64]) -> f64 {
+    a.iter()
+        .zip(b)
+        .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
 }
