@@ -212,10 +212,18 @@ pub fn solve(bed: &Bed, settings: &EquilibriumSettings, solver: SolverKind) -> R
     check(bed, solver)?;
     // The support-tree route first; the re-linearisation with near pairs
     // where it does not apply or does not converge.
-    let eq = match Solve::new(bed, settings, solver, NEAR_GAP).run_tree() {
+    let mut tree = Solve::new(bed, settings, solver, NEAR_GAP);
+    let eq = match tree.run_tree() {
         Ok(eq) => return Ok(eq),
         Err(why) => {
-            let mut eq = relinearise(bed, settings, solver, NEAR_GAP, None);
+            // Its first round solved the same program as the first step
+            // below, the near pairs aside: that iterate starts the
+            // interior point there (measured on the default 1e5-disk bed:
+            // two cold solves of ~40 iterations, ~1 s each, one after the
+            // other).
+            let warm = tree.tree_warm.take().map(|w| (tree.links.clone(), w));
+            drop(tree);
+            let mut eq = relinearise(bed, settings, solver, NEAR_GAP, None, warm);
             if let Some(obj) = eq.diagnostics.as_object_mut() {
                 obj.insert("support_tree_declined".into(), json!(why));
             }
@@ -275,7 +283,7 @@ pub fn solve_from(
             format!("disk {k}'s displacement is not finite"),
         ));
     }
-    let eq = relinearise(bed, settings, solver, NEAR_GAP, Some(start));
+    let eq = relinearise(bed, settings, solver, NEAR_GAP, Some(start), None);
     Ok(retry_wide_if_infeasible(
         eq,
         bed,
@@ -286,17 +294,23 @@ pub fn solve_from(
 }
 
 /// The re-linearisation with near pairs up to `gap`, from the stage-1
-/// positions or from the displacement `start`.
+/// positions or from the displacement `start`; `warm`, an interior-point
+/// iterate of the first step's program on the stage-1 supports alone (the
+/// links it was solved on), starts that step.
 fn relinearise(
     bed: &Bed,
     settings: &EquilibriumSettings,
     solver: SolverKind,
     gap: f64,
     start: Option<&[[f64; 2]]>,
+    warm: Option<(Vec<Link>, ipm::IpmWarm)>,
 ) -> Equilibrium {
     let mut solve = Solve::new(bed, settings, solver, gap);
     if let Some(u) = start {
         solve.u = u.to_vec();
+    }
+    if let Some(w) = warm {
+        solve.ipm_warm = solve.extend_warm(w);
     }
     solve.run()
 }
@@ -314,7 +328,7 @@ fn retry_wide_if_infeasible(
     if eq.status != Status::Infeasible {
         return eq;
     }
-    let wide = relinearise(bed, settings, solver, WIDE_NEAR_GAP, start);
+    let wide = relinearise(bed, settings, solver, WIDE_NEAR_GAP, start, None);
     let (mut kept, note) = if wide.status == Status::Converged {
         let note = json!({ "near_gap": WIDE_NEAR_GAP, "certificate_at_near_gap": eq.diagnostics });
         (wide, note)
@@ -349,6 +363,10 @@ struct Solve<'a> {
     stiff: Option<Stiffness>,
     /// The last converged interior-point iterate (warm start of the next step).
     ipm_warm: Option<ipm::IpmWarm>,
+    /// The support-tree route's first converged interior-point iterate (at
+    /// the stage-1 geometry), kept for the re-linearisation if the route
+    /// declines.
+    tree_warm: Option<ipm::IpmWarm>,
     /// Residual after the last step.
     last_residual: f64,
     /// Residual at or below which the next step tries the non-associated
@@ -402,6 +420,7 @@ impl<'a> Solve<'a> {
             admm: None,
             stiff: None,
             ipm_warm: None,
+            tree_warm: None,
             last_residual: f64::INFINITY,
             nonassociated_below: NONASSOCIATED_BELOW,
             warm_failed: false,
@@ -411,6 +430,18 @@ impl<'a> Solve<'a> {
             log: Vec::new(),
             pure_forces: false,
         }
+    }
+
+    /// An interior-point iterate on a prefix of this solve's links (the
+    /// stage-1 supports, which come first in both lists) extended to all
+    /// of them, the near pairs unloaded; `None` if the links differ.
+    fn extend_warm(&self, (links, mut w): (Vec<Link>, ipm::IpmWarm)) -> Option<ipm::IpmWarm> {
+        if !self.links.starts_with(&links) {
+            return None;
+        }
+        w.f.resize(2 * self.links.len(), 0.0);
+        w.z.resize(2 * self.links.len(), 0.0);
+        Some(w)
     }
 
     /// The scaled problem linearised at the current displacement.
@@ -636,7 +667,7 @@ impl<'a> Solve<'a> {
     /// a warm-started polish. `Err` (with the reason) when the route does
     /// not apply or does not converge: the caller then runs the
     /// re-linearisation with near pairs.
-    fn run_tree(mut self) -> std::result::Result<Equilibrium, String> {
+    fn run_tree(&mut self) -> std::result::Result<Equilibrium, String> {
         let start = Instant::now();
         let n = self.bed.disks.len();
         if n == 0 {
@@ -661,6 +692,9 @@ impl<'a> Solve<'a> {
             } else {
                 self.step_scalable(&p)
             };
+            if rounds == 1 {
+                self.tree_warm = self.ipm_warm.clone();
+            }
             let pol = match step {
                 Step::Solved(pol) => pol,
                 Step::Infeasible(_) => {

@@ -38,6 +38,13 @@ const WARM_PUSH: f64 = 0.1;
 const REFINE_BELOW: f64 = 1e-5;
 /// Fraction of the distance to the boundary a step may go.
 const STEP_TO_BOUNDARY: f64 = 0.99;
+/// Below [`ACCEPT`], iterations after which a merit that has not halved
+/// ends the solve. The balance rows have a floor: the iterations' shift
+/// times the displacements along soft modes (measured on the default
+/// 1e5-disk bed: the merit stuck at 5e-8, from the primal residual, from
+/// iteration ~40 to the cap of 80, the steps blocked at the boundary).
+/// The polish that follows is exact.
+const STALL_ITERATIONS: usize = 4;
 
 /// Outcome of the interior-point solve.
 pub(crate) struct IpmSolution {
@@ -168,6 +175,8 @@ pub(crate) fn solve(
         z: Vec::new(),
     };
     let mut iterations = 0;
+    // The merit at its last halving, and the iterations since.
+    let (mut mark, mut stalled) = (f64::INFINITY, 0);
     stiff.dynamic_regularization = true;
     let out = (|| -> Result<(), String> {
         for _ in 0..max_iter {
@@ -205,7 +214,16 @@ pub(crate) fn solve(
                     z: z.clone(),
                 };
             }
-            if merit <= eps || merit > 1e3 * best.merit || !merit.is_finite() {
+            if merit <= 0.5 * mark {
+                (mark, stalled) = (merit, 0);
+            } else {
+                stalled += 1;
+            }
+            if merit <= eps
+                || merit > 1e3 * best.merit
+                || !merit.is_finite()
+                || (best.merit <= ACCEPT && stalled >= STALL_ITERATIONS)
+            {
                 break;
             }
             iterations += 1;

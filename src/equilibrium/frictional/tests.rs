@@ -517,3 +517,35 @@ fn largest_difference(a: &[f64], b: &[f64]) -> f64 {
         .zip(b)
         .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
 }
+
+/// Where the support tree declines, its first round's interior-point
+/// iterate starts the re-linearisation's first step: the same program but
+/// for the near pairs, so a warm start takes fewer iterations than a cold
+/// one (measured on this bed: 13 against 20) to the same accuracy.
+#[test]
+fn the_declined_support_trees_iterate_starts_the_first_step() {
+    use super::{IPM_EPS, IPM_MAX_ITER, NEAR_GAP, Solve, SolverKind, factor::Stiffness, ipm};
+    let bed = stage1_bed(3000);
+    let settings = crate::equilibrium::EquilibriumSettings::default();
+    let mut tree = Solve::new(&bed, &settings, SolverKind::Admm, NEAR_GAP);
+    assert!(tree.run_tree().is_err(), "the support tree declines here");
+    let from = (
+        tree.links.clone(),
+        tree.tree_warm.take().expect("an iterate"),
+    );
+    let solve = Solve::new(&bed, &settings, SolverKind::Admm, NEAR_GAP);
+    assert!(solve.links.len() > from.0.len(), "near pairs on top");
+    let warm = solve.extend_warm(from).expect("the supports come first");
+    let p = solve.linearise();
+    let mut stiff = Stiffness::new(&p.op).expect("pattern");
+    let cold = ipm::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, None).expect("factorable");
+    let warm = ipm::solve(&p, &mut stiff, IPM_EPS, IPM_MAX_ITER, Some(&warm)).expect("factorable");
+    assert!(cold.merit <= IPM_EPS && warm.merit <= IPM_EPS);
+    assert!(
+        2 * warm.iterations <= cold.iterations + cold.iterations / 2,
+        "warm {} cold {} iterations",
+        warm.iterations,
+        cold.iterations
+    );
+    assert!(largest_difference(&warm.f, &cold.f) <= 1e-6 * largest(&cold.f));
+}
