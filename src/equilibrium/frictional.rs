@@ -158,8 +158,18 @@ const NONASSOCIATED_RETRY: f64 = 0.3;
 const MISMATCH_TOL: f64 = 0.25;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
-/// Largest interior-point merit whose iterate may stand in for an exact step.
+/// Largest interior-point merit whose iterate may stand in for an exact
+/// step: [`INEXACT_SHARE`] of the residual the step starts from, at least
+/// this and at most the interior point's acceptance (this alone on the
+/// first step).
 const INEXACT_MERIT: f64 = 1e-7;
+/// An inexact step's error against the error it corrects. The balance rows
+/// of the interior point have a floor on large beds (the shift times the
+/// displacements along soft modes): measured on the default 1e5-disk bed,
+/// the third step's iterate stalled at merit 1.16e-7, its residual 12.8,
+/// and with the fixed bound of 1e-7 the step went to ADMM, which ran to
+/// its cap.
+const INEXACT_SHARE: f64 = 1e-3;
 /// Residual (from the final positions) above which a re-linearisation step
 /// may be inexact: below it the steps are polished, so the last one is exact.
 const INEXACT_ABOVE: f64 = 1e-4;
@@ -1093,7 +1103,12 @@ impl<'a> Solve<'a> {
         if !pol.converged && self.at_round_off_floor(&pol) {
             return Some(Step::Solved(pol));
         }
-        if !pol.converged && sol.merit <= INEXACT_MERIT && self.last_residual > INEXACT_ABOVE {
+        let inexact_merit = if self.last_residual.is_finite() {
+            (INEXACT_SHARE * self.last_residual).clamp(INEXACT_MERIT, ipm::ACCEPT)
+        } else {
+            INEXACT_MERIT
+        };
+        if !pol.converged && sol.merit <= inexact_merit && self.last_residual > INEXACT_ABOVE {
             // Far from the final geometry a step need not be exact: the next
             // re-linearisation corrects it, and the last steps are polished.
             // Degenerate contacts that defeat the polish here (measured at

@@ -27,7 +27,7 @@ const REL_SHIFT: f64 = 1e-12;
 /// the 1e4 bed; 1e-8 stalls them).
 const ITER_SHIFT: f64 = 1e-10;
 /// Largest merit (relative residuals and gap) whose iterate is handed to the polish.
-const ACCEPT: f64 = 1e-4;
+pub(crate) const ACCEPT: f64 = 1e-4;
 /// Floor of a warm start's slacks and multipliers, as a fraction of the
 /// mean contact's friction limit.
 const WARM_PUSH: f64 = 0.1;
