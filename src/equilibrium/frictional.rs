@@ -167,8 +167,8 @@ const INEXACT_MERIT: f64 = 1e-7;
 /// of the interior point have a floor on large beds (the shift times the
 /// displacements along soft modes): measured on the default 1e5-disk bed,
 /// the third step's iterate stalled at merit 1.16e-7, its residual 12.8,
-/// and with the fixed bound of 1e-7 the step went to ADMM, which ran to
-/// its cap.
+/// and with the fixed bound of 1e-7 the step went to ADMM (still there
+/// 15 minutes later, when the run was stopped).
 const INEXACT_SHARE: f64 = 1e-3;
 /// Residual (from the final positions) above which a re-linearisation step
 /// may be inexact: below it the steps are polished, so the last one is exact.
@@ -1108,7 +1108,14 @@ impl<'a> Solve<'a> {
         } else {
             INEXACT_MERIT
         };
-        if !pol.converged && sol.merit <= inexact_merit && self.last_residual > INEXACT_ABOVE {
+        // Above LP_CHECK_MAX_DISKS the only step left is ADMM, whose
+        // iterations grow with the bed: on the default 1e5-disk bed the
+        // polish failed at residual 8.8e-5 (step 29) and the step was in
+        // ADMM minutes later. There an inexact step stands at any
+        // residual; the solve still ends only where the final geometry
+        // balances.
+        let far = self.last_residual > INEXACT_ABOVE || self.bed.disks.len() > LP_CHECK_MAX_DISKS;
+        if !pol.converged && sol.merit <= inexact_merit && far {
             // Far from the final geometry a step need not be exact: the next
             // re-linearisation corrects it, and the last steps are polished.
             // Degenerate contacts that defeat the polish here (measured at
