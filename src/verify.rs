@@ -71,8 +71,8 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
     let mut v = Vec::new();
     let mat = &bed.material;
     let n = bed.disks.len();
-    // Geometric rounding of absolute coordinates: lengths are known to ~1e-15 of the bed size.
-    let len_tol = |s: f64| 1e-12 * s;
+    let round_off = coordinate_round_off(bed);
+    let len_tol = |s: f64| length_tolerance(s, round_off);
     let relaxed = bed.model != Model::None;
     let residual = crate::balance::residuals(bed);
     let max_residual = if relaxed { residual.max() } else { 0.0 };
@@ -114,6 +114,7 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
             ct.force,
             ct.tangential,
             s,
+            round_off,
         );
         if frictionless && ct.tangential != 0.0 {
             v.push(format!(
@@ -145,6 +146,7 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
             ct.force,
             ct.tangential,
             d.r,
+            round_off,
         );
         if frictionless && ct.tangential != 0.0 {
             v.push(format!(
@@ -212,6 +214,29 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
 
 /// The force law of the model at one contact: `f_n = k_n overlap` (compressed
 /// soft contacts; bonded: two-sided), `f_n >= 0`, `|f_t| <= mu f_n`.
+/// Round-off (m) of a length recomputed from the bed's absolute
+/// coordinates: each is known to half an ulp, and a centre distance or a
+/// wall gap combines a few. On the default 1e5-disk bed (14 cm) an ulp is
+/// 2.8e-17 m, against the 4e-17 m of `1e-12 r` for the smallest disks.
+pub(crate) fn coordinate_round_off(bed: &Bed) -> f64 {
+    let extent = bed.disks.iter().fold(bed.container.width, |m, d| {
+        m.max(d.x.abs() + d.r).max(d.y.abs() + d.r)
+    });
+    8.0 * f64::EPSILON * extent
+}
+
+/// Tolerance of a listed overlap against the geometry, for a contact of
+/// length scale `scale` (the radii's sum, or the radius at a wall).
+pub(crate) fn length_tolerance(scale: f64, round_off: f64) -> f64 {
+    1e-12 * scale + round_off
+}
+
+/// Tolerance of `f_n = k_n overlap`: the force known to the rounding of
+/// the overlap, plus 1e-6 relative.
+pub(crate) fn force_tolerance(k_n: f64, f_n: f64, scale: f64, round_off: f64) -> f64 {
+    k_n * length_tolerance(scale, round_off) + 1e-6 * f_n.abs()
+}
+
 #[allow(clippy::too_many_arguments)]
 fn check_law(
     v: &mut Vec<String>,
@@ -222,9 +247,9 @@ fn check_law(
     f_n: f64,
     f_t: f64,
     scale: f64,
+    round_off: f64,
 ) {
-    // Force known to the rounding of the overlap (lengths ~1e-12 of the radii) plus 1e-6 relative.
-    let f_tol = mat.k_n * 1e-12 * scale + 1e-6 * f_n.abs();
+    let f_tol = force_tolerance(mat.k_n, f_n, scale, round_off);
     match model {
         Model::None => {
             if f_n != 0.0 || f_t != 0.0 {
@@ -263,5 +288,54 @@ fn check_law(
             "{what}: friction {f_t:e} outside the cone mu f_n = {:e}",
             mat.mu * f_n
         ));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bed::{Disk, Material, Provenance, SCHEMA, Support};
+    use crate::container::Container;
+
+    /// Overlaps recomputed from the coordinates of fine disks in a wide bed
+    /// (r = 4 um, 45 cm from the wall) differ from the exact ones by more
+    /// than `1e-12` of the radii's sum, and by less than the tolerance with
+    /// the coordinates' round-off.
+    #[test]
+    fn the_length_tolerance_covers_the_round_off_of_wide_beds() {
+        let (r, overlap) = (4e-6, 3e-11);
+        let disk = |x: f64| Disk {
+            x,
+            y: 0.3,
+            r,
+            m: 1.0,
+            supports: [Support::Wall(Wall::Bottom); 2],
+            theta: None,
+        };
+        let bed = Bed {
+            schema: SCHEMA.into(),
+            provenance: Provenance::default(),
+            container: Container { width: 0.5 },
+            material: Material::default(),
+            model: Model::None,
+            disks: vec![disk(0.45), disk(0.45 + 2.0 * r - overlap)],
+            contacts: vec![],
+            wall_contacts: vec![],
+            metrics: Default::default(),
+        };
+        let tol = length_tolerance(2.0 * r, coordinate_round_off(&bed));
+        let worst = (0..2000)
+            .map(|k| {
+                let overlap = overlap * (1.0 + 1e-4 * k as f64);
+                let (xa, xb) = (0.45, 0.45 + (2.0 * r - overlap));
+                let geom = 2.0 * r - (xb - xa).hypot(0.0);
+                (geom - overlap).abs()
+            })
+            .fold(0.0f64, f64::max);
+        assert!(
+            worst > 1e-12 * 2.0 * r,
+            "round-off {worst:e} of the overlap"
+        );
+        assert!(worst <= 0.5 * tol, "round-off {worst:e} against {tol:e}");
     }
 }

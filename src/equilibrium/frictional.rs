@@ -150,11 +150,15 @@ const NONASSOCIATED_BELOW: f64 = 1e-4;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next.
 const NONASSOCIATED_RETRY: f64 = 0.3;
-/// Largest [`force_overlap_mismatch`] accepted as converged (verify allows
-/// 1). Not lower: its floor on a light contact is `1e-12 r` of overlap,
-/// 4e-17 m for `r = 40 um`, and half an ulp of a 4.5 cm coordinate (a
-/// 1e4-disk bed) is 3.5e-18 m, so round-off of the positions alone gives
-/// ~0.1 (measured 0.095 there, with the residual at 1e-10 for 30 steps).
+/// Largest [`force_overlap_mismatch`] accepted as converged (a share of
+/// verify's tolerance, which allows 1). Not lower: round-off of the
+/// positions alone gave ~0.1 on a 1e4-disk bed (measured 0.095, with the
+/// residual at 1e-10 for 30 steps, against `1e-12 r` alone). Since
+/// session 16 the measure is verify's own tolerance (the radii's sum, and
+/// the coordinates' round-off), where it was `1e-12` of the smaller
+/// radius: on the default 1e5-disk bed (14 cm, half an ulp 1.4e-17 m, a
+/// third of `1e-12 r` at `r = 40 um`) the residual reached 7.7e-10 at
+/// step 44 and the solve went on, between 7.7e-10 and 7.9e-9 to step 50.
 const MISMATCH_TOL: f64 = 0.25;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
@@ -1464,10 +1468,12 @@ fn checked_certificate(p: &Problem, w: &[f64]) -> Option<Vec<f64>> {
 /// The convex program's dilatancy at sliding contacts breaks this contract
 /// until the re-linearisation has converged.
 fn force_overlap_mismatch(bed: &Bed, eq: &Equilibrium) -> f64 {
+    use crate::verify::{coordinate_round_off, force_tolerance};
     let k_n = bed.material.k_n;
+    let round_off = coordinate_round_off(bed);
     let pairs = eq.contacts.iter().map(|c| {
-        let r = bed.disks[c.i].r.min(bed.disks[c.j].r);
-        (c.force, c.overlap, r)
+        let s = bed.disks[c.i].r + bed.disks[c.j].r;
+        (c.force, c.overlap, s)
     });
     let walls = eq
         .wall_contacts
@@ -1476,7 +1482,7 @@ fn force_overlap_mismatch(bed: &Bed, eq: &Equilibrium) -> f64 {
     pairs
         .chain(walls)
         .filter(|(f, _, _)| *f > 0.0)
-        .map(|(f, ov, r)| (f - k_n * ov).abs() / (1e-6 * f + k_n * 1e-12 * r))
+        .map(|(f, ov, s)| (f - k_n * ov).abs() / force_tolerance(k_n, f, s, round_off))
         .fold(0.0, f64::max)
 }
 
