@@ -212,8 +212,6 @@ pub fn verify(bed: &Bed, settings: &VerifySettings) -> VerifyReport {
     }
 }
 
-/// The force law of the model at one contact: `f_n = k_n overlap` (compressed
-/// soft contacts; bonded: two-sided), `f_n >= 0`, `|f_t| <= mu f_n`.
 /// Round-off (m) of a length recomputed from the bed's absolute
 /// coordinates: each is known to half an ulp, and a centre distance or a
 /// wall gap combines a few. On the default 1e5-disk bed (14 cm) an ulp is
@@ -237,6 +235,8 @@ pub(crate) fn force_tolerance(k_n: f64, f_n: f64, scale: f64, round_off: f64) ->
     k_n * length_tolerance(scale, round_off) + 1e-6 * f_n.abs()
 }
 
+/// The force law of the model at one contact: `f_n = k_n overlap` (compressed
+/// soft contacts; bonded: two-sided), `f_n >= 0`, `|f_t| <= mu f_n`.
 #[allow(clippy::too_many_arguments)]
 fn check_law(
     v: &mut Vec<String>,

@@ -156,9 +156,10 @@ const NONASSOCIATED_RETRY: f64 = 0.3;
 /// residual at 1e-10 for 30 steps, against `1e-12 r` alone). Since
 /// session 16 the measure is verify's own tolerance (the radii's sum, and
 /// the coordinates' round-off), where it was `1e-12` of the smaller
-/// radius: on the default 1e5-disk bed (14 cm, half an ulp 1.4e-17 m, a
-/// third of `1e-12 r` at `r = 40 um`) the residual reached 7.7e-10 at
-/// step 44 and the solve went on, between 7.7e-10 and 7.9e-9 to step 50.
+/// radius, a bound that half an ulp of a 14 cm coordinate (the default
+/// 1e5-disk bed) fills to a third. On that bed it then fell to 0.05-0.08
+/// from step ~48 on; the residual, not this, is what stays above the
+/// tolerance there (1.25e-9, the balance's round-off at one disk).
 const MISMATCH_TOL: f64 = 0.25;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
