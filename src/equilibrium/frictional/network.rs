@@ -7,6 +7,7 @@
 
 use std::collections::HashSet;
 
+use crate::balance::contact_frame;
 use crate::bed::Bed;
 use crate::container::{Container, Wall};
 use crate::grid::Grid;
@@ -132,9 +133,15 @@ pub(crate) struct Geometry {
     pub overlap: Vec<f64>,
 }
 
-/// Normals and overlaps at the stage-1 positions plus `u`. Differences are
-/// formed from stage-1 coordinates and displacements separately, so the
-/// overlaps (~1e-5 r) do not drown in the round-off of absolute coordinates.
+/// Normals and overlaps at the stage-1 positions plus `u`. The overlaps
+/// take their differences from stage-1 coordinates and displacements
+/// separately, so they (~1e-5 r) do not drown in the round-off of absolute
+/// coordinates. The normals are those of the written positions
+/// ([`contact_frame`] of `x + u`), bit for bit, so forces balanced here are
+/// balanced in the bed file (the two normals differ by an ulp of the
+/// coordinates over the centre distance: on the default 1e5-disk bed,
+/// 14 cm wide, ~2e-13 for the finest disks, against a residual tolerance
+/// of 1e-9 m g where a contact carries ~1000 weights).
 pub(crate) fn geometry(bed: &Bed, links: &[Link], u: &[[f64; 2]]) -> Geometry {
     let mut normal = Vec::with_capacity(links.len());
     let mut overlap = Vec::with_capacity(links.len());
@@ -145,9 +152,14 @@ pub(crate) fn geometry(bed: &Bed, links: &[Link], u: &[[f64; 2]]) -> Geometry {
                 let b = &bed.disks[j];
                 let dx = (b.x - a.x) + (u[j][0] - u[l.i][0]);
                 let dy = (b.y - a.y) + (u[j][1] - u[l.i][1]);
-                let d = dx.hypot(dy);
-                normal.push([dx / d, dy / d]);
-                overlap.push(a.r + b.r - d);
+                let (n, _, _) = contact_frame(
+                    a.x + u[l.i][0],
+                    a.y + u[l.i][1],
+                    b.x + u[j][0],
+                    b.y + u[j][1],
+                );
+                normal.push(n);
+                overlap.push(a.r + b.r - dx.hypot(dy));
             }
             Other::Wall(w) => {
                 normal.push(Container::wall_normal(w));

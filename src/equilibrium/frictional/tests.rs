@@ -156,6 +156,32 @@ proptest! {
         }
     }
 
+    /// The normals the program balances are the written positions' own, bit
+    /// for bit, however far from the origin (fine disks 14 cm out, as on the
+    /// default 1e5-disk bed): forces it balances are balanced in the file.
+    #[test]
+    fn the_linearised_normals_are_those_of_the_written_positions(
+        (pts, _, dir) in config(), offset in 0.05f64..0.2, scale in 1e-5f64..1e-4
+    ) {
+        let far: Vec<(f64, f64, f64)> =
+            pts.iter().map(|&(x, y, r)| (offset + scale * x, offset + scale * y, scale * r)).collect();
+        let bed = bed_at(&far, 1.0);
+        let n = far.len();
+        let links = all_links(n);
+        let u: Vec<[f64; 2]> =
+            (0..n).map(|k| [1e-3 * scale * dir[3 * k], 1e-3 * scale * dir[3 * k + 1]]).collect();
+        let geom = network::geometry(&bed, &links, &u);
+        for (c, l) in links.iter().enumerate() {
+            if let Other::Disk(j) = l.other {
+                let (a, b) = (&bed.disks[l.i], &bed.disks[j]);
+                let (nrm, _, _) = balance::contact_frame(
+                    a.x + u[l.i][0], a.y + u[l.i][1], b.x + u[j][0], b.y + u[j][1],
+                );
+                prop_assert_eq!(geom.normal[c], nrm, "link {}", c);
+            }
+        }
+    }
+
     #[test]
     fn cone_projection_is_idempotent_inside_the_cone_and_optimal_in_the_energy_metric(
         fn_ in -2.0f64..2.0, ft in -2.0f64..2.0, mu in 0.0f64..1.5, kappa in 0.1f64..1.0
