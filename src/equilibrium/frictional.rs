@@ -561,14 +561,38 @@ impl<'a> Solve<'a> {
                     break;
                 }
             }
+            for (c, fc) in self.force.iter_mut().enumerate() {
+                *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
+            }
+            // The forces stand where they were solved, if the increment
+            // they ask for is within the round-off of the overlaps: there
+            // they balance the written normals exactly (to the solve's
+            // accuracy), where a move by a few ulps would turn them.
+            if self.stands_unmoved() {
+                let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
+                let here =
+                    crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
+                let mismatch = force_overlap_mismatch(self.bed, &eq);
+                if let Some(entry) = self.log.last_mut() {
+                    entry["unmoved_residual"] = json!(here);
+                    entry["unmoved_mismatch"] = json!(mismatch);
+                }
+                if here <= self.tol && mismatch <= MISMATCH_TOL {
+                    if let Some(entry) = self.log.last_mut() {
+                        entry["unmoved"] = json!(true);
+                    }
+                    self.classes = Some(pol.classes);
+                    history.push(here);
+                    residual = here;
+                    status = Status::Converged;
+                    break;
+                }
+            }
             // Apply the increment.
             for (k, d) in self.bed.disks.iter().enumerate() {
                 self.u[k][0] += pol.delta[3 * k] * self.length;
                 self.u[k][1] += pol.delta[3 * k + 1] * self.length;
                 self.theta[k] += pol.delta[3 * k + 2] * self.length / d.r;
-            }
-            for (c, fc) in self.force.iter_mut().enumerate() {
-                *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
             }
             if let Some(entry) = self.log.last_mut() {
                 let dmax = pol.delta.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -828,6 +852,11 @@ impl<'a> Solve<'a> {
             })
             .collect();
         network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set)
+    }
+
+    /// No pair or wall outside the network overlaps at the current positions.
+    fn stands_unmoved(&self) -> bool {
+        self.closed_pairs().is_empty()
     }
 
     /// Pairs and walls outside the network that overlap at the current
