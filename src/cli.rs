@@ -259,7 +259,7 @@ pub struct TablesArgs {
     #[arg(long)]
     pub max_n: Option<usize>,
     /// Time cap (s) of each stage-1 + stage-2 scaling point: a run is stopped there and the
-    /// table says so [default: 300; quick 5].
+    /// table says so [default: 3600; quick 5].
     #[arg(long)]
     pub scaling_budget: Option<f64>,
 }

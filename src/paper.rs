@@ -93,7 +93,7 @@ impl TablesSettings {
             seeds: 20,
             seed: 1,
             scaling_n: vec![1000, 2000, 5000, 10_000, 20_000, 100_000],
-            scaling_budget_s: 300.0,
+            scaling_budget_s: 3600.0,
             exe: None,
             repeats: 5,
             repeats2: 3,
