@@ -157,9 +157,10 @@ const NONASSOCIATED_RETRY: f64 = 0.3;
 /// session 16 the measure is verify's own tolerance (the radii's sum, and
 /// the coordinates' round-off), where it was `1e-12` of the smaller
 /// radius, a bound that half an ulp of a 14 cm coordinate (the default
-/// 1e5-disk bed) fills to a third. On that bed it then fell to 0.05-0.08
-/// from step ~48 on; the residual, not this, is what stays above the
-/// tolerance there (1.25e-9, the balance's round-off at one disk).
+/// 1e5-disk bed) fills to a third. The same bound holds where a step's
+/// forces stand unmoved: on that bed (session 17) the solve ended so at
+/// step 54, with this at 0.21, after 14 steps whose moved residual stayed
+/// at 0.8-7.6e-9.
 const MISMATCH_TOL: f64 = 0.25;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
