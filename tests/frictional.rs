@@ -387,9 +387,17 @@ fn converges_by_re_linearisation(n: usize, seed: u64) -> Equilibrium {
     eq
 }
 
+/// Its last step's forces stand at the positions they were solved at,
+/// balanced there to the solve's accuracy (measured 5.7e-13; after that
+/// step's move, as before session 17, 8.5e-11).
 #[test]
 fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
-    converges_by_re_linearisation_without_admm(3000, GenerateSettings::default().seed);
+    let eq = converges_by_re_linearisation_without_admm(3000, GenerateSettings::default().seed);
+    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    let last = steps.last().expect("a step");
+    assert_eq!(last["unmoved"], true, "{last:#}");
+    let r = eq.diagnostics["residual"].as_f64().expect("a residual");
+    assert!(r <= 1e-11, "residual {r:e}");
 }
 
 /// The bed on which Anderson's mixing, its history dropped at every other
