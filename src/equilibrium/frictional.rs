@@ -901,22 +901,32 @@ impl<'a> Solve<'a> {
                 Err(e) => return Some(Err(e)),
             };
             let mut na = NonAssociated::new(stiff, &p.op);
-            let pol = match problem::polish(p, &mut na, classes.clone(), opts(3, 1e-3 * tol, false))
-            {
-                Ok(pol) => pol,
+            let polished = problem::polish(p, &mut na, classes.clone(), opts(3, 1e-3 * tol, false));
+            let (gmres, capped) = (na.iterations, na.capped);
+            match polished {
+                Ok(pol) => {
+                    self.iterations += pol.rounds;
+                    self.log.push(json!({
+                        "nonassociated_rounds": pol.rounds,
+                        "gmres_iterations": gmres,
+                        "converged": pol.converged,
+                        "s": t0.elapsed().as_secs_f64(),
+                        "linear_residual": pol.residual,
+                    }));
+                    if pol.converged {
+                        return Some(Ok(pol));
+                    }
+                }
+                // GMRES gave up: the try failed, the step goes on.
+                Err(e) if capped > 0 => {
+                    self.log.push(json!({
+                        "gmres_iterations": gmres,
+                        "converged": false,
+                        "s": t0.elapsed().as_secs_f64(),
+                        "nonassociated_failure": e,
+                    }));
+                }
                 Err(e) => return Some(Err(e)),
-            };
-            let gmres = na.iterations;
-            self.iterations += pol.rounds;
-            self.log.push(json!({
-                "nonassociated_rounds": pol.rounds,
-                "gmres_iterations": gmres,
-                "converged": pol.converged,
-                "s": t0.elapsed().as_secs_f64(),
-                "linear_residual": pol.residual,
-            }));
-            if pol.converged {
-                return Some(Ok(pol));
             }
             // Not again until the residual has fallen a few times (measured
             // at 1e4 disks: it failed on every other step between 1e-4 and

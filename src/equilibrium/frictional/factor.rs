@@ -497,7 +497,17 @@ pub(crate) struct NonAssociated<'a> {
     g: Vec<f64>,
     /// GMRES iterations done (for the log).
     pub iterations: usize,
+    /// Solves that ended at the restart cap short of their tolerance.
+    pub capped: usize,
 }
+
+/// Why a non-associated system stops after its first solve that ends at
+/// the restart cap: it then returns zero (the polish's refinement stops)
+/// and refuses to factorise again (the polish fails). Measured: none of
+/// the tries that converged (3000 and 1e4 disks, 6 of 13) had such a
+/// solve, and on the 1e5 bed every try failed after 1029-2800 GMRES
+/// iterations.
+pub(crate) const GAVE_UP: &str = "GMRES reached its restart cap";
 
 /// Krylov dimension before a restart (100 saved ~10 % of the iterations at
 /// 3000 disks for 2.5 times the basis), and restarts per solve.
@@ -518,6 +528,7 @@ impl<'a> NonAssociated<'a> {
             kappa: 0.0,
             g: vec![0.0; 2 * op.n_contacts()],
             iterations: 0,
+            capped: 0,
         }
     }
 
@@ -553,6 +564,9 @@ impl Reduced for NonAssociated<'_> {
         rel_shift: f64,
     ) -> Result<(), String> {
         debug_assert!(std::ptr::eq(op, self.op), "one operator per system");
+        if self.capped > 0 {
+            return Err(GAVE_UP.into());
+        }
         self.classes.clear();
         self.classes.extend_from_slice(classes);
         (self.mu, self.kappa) = (mu, kappa);
@@ -567,7 +581,7 @@ impl Reduced for NonAssociated<'_> {
         let b = x.to_vec();
         let bnorm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
         x.iter_mut().for_each(|v| *v = 0.0);
-        if bnorm == 0.0 {
+        if bnorm == 0.0 || self.capped > 0 {
             return;
         }
         let mut r = b.clone();
@@ -653,6 +667,9 @@ impl Reduced for NonAssociated<'_> {
             for ((rk, bk), wk) in r.iter_mut().zip(&b).zip(&w) {
                 *rk = bk - wk;
             }
+        }
+        if r.iter().map(|v| v * v).sum::<f64>().sqrt() > GMRES_TOL * bnorm {
+            self.capped += 1;
         }
     }
 }
