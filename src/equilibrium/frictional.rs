@@ -565,10 +565,11 @@ impl<'a> Solve<'a> {
             for (c, fc) in self.force.iter_mut().enumerate() {
                 *fc = [pol.f[2 * c] * self.weight, pol.f[2 * c + 1] * self.weight];
             }
-            // The forces stand where they were solved, if the increment
-            // they ask for is within the round-off of the overlaps: there
-            // they balance the written normals exactly (to the solve's
-            // accuracy), where a move by a few ulps would turn them.
+            // The forces stand where they were solved if the overlaps there
+            // already fit them (the same acceptance as after the move):
+            // there they balance the written normals to the solve's
+            // accuracy, after the move only to the normals' turn by the
+            // increment.
             if self.stands_unmoved() {
                 let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
                 let here =

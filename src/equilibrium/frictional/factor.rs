@@ -505,7 +505,7 @@ pub(crate) struct NonAssociated<'a> {
 /// the restart cap: it then returns zero (the polish's refinement stops)
 /// and refuses to factorise again (the polish fails). Measured: none of
 /// the tries that converged (3000 and 1e4 disks, 6 of 13) had such a
-/// solve, and on the 1e5 bed every try failed after 1029-2800 GMRES
+/// solve, and on the 1e5 bed every try failed after 466-2800 GMRES
 /// iterations.
 pub(crate) const GAVE_UP: &str = "GMRES reached its restart cap";
 
