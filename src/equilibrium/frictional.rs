@@ -569,26 +569,24 @@ impl<'a> Solve<'a> {
             // already fit them (the same acceptance as after the move):
             // there they balance the written normals to the solve's
             // accuracy, after the move only to the normals' turn by the
-            // increment.
-            if self.stands_unmoved() {
-                let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
-                let here =
-                    crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
-                let mismatch = force_overlap_mismatch(self.bed, &eq);
+            // increment. The search for closed pairs (a grid) goes last:
+            // far from the end the mismatch alone fails.
+            let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
+            let here = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
+            let mismatch = force_overlap_mismatch(self.bed, &eq);
+            if let Some(entry) = self.log.last_mut() {
+                entry["unmoved_residual"] = json!(here);
+                entry["unmoved_mismatch"] = json!(mismatch);
+            }
+            if here <= self.tol && mismatch <= MISMATCH_TOL && self.closed_pairs().is_empty() {
                 if let Some(entry) = self.log.last_mut() {
-                    entry["unmoved_residual"] = json!(here);
-                    entry["unmoved_mismatch"] = json!(mismatch);
+                    entry["unmoved"] = json!(true);
                 }
-                if here <= self.tol && mismatch <= MISMATCH_TOL {
-                    if let Some(entry) = self.log.last_mut() {
-                        entry["unmoved"] = json!(true);
-                    }
-                    self.classes = Some(pol.classes);
-                    history.push(here);
-                    residual = here;
-                    status = Status::Converged;
-                    break;
-                }
+                self.classes = Some(pol.classes);
+                history.push(here);
+                residual = here;
+                status = Status::Converged;
+                break;
             }
             // Apply the increment.
             for (k, d) in self.bed.disks.iter().enumerate() {
@@ -854,11 +852,6 @@ impl<'a> Solve<'a> {
             })
             .collect();
         network::near_links(self.bed, &self.u, 0.0, &pair_set, &wall_set)
-    }
-
-    /// No pair or wall outside the network overlaps at the current positions.
-    fn stands_unmoved(&self) -> bool {
-        self.closed_pairs().is_empty()
     }
 
     /// Pairs and walls outside the network that overlap at the current
