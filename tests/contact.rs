@@ -550,7 +550,10 @@ fn the_rigid_limit_carries_i_m_g_down_a_column() {
 
 /// The rigid limit of a stage-1 bed: FIRE settles the soft bed, the LPs
 /// remove its overlaps (~1e-5 r). Converged, verified, nothing penetrating
-/// beyond 1e-9 r, and its centre of mass above the contact model's, by
+/// beyond 1e-9 r, every contact that carries a force touching to within
+/// 1e-9 r (until session 18 a contact 5.2e-5 r apart carried one: the
+/// last step had moved the bed by more than its linearisation holds), and
+/// its centre of mass above the contact model's, by
 /// less than 1e-3 r (the same rearrangement; the two equilibria differ by up to
 /// ~1e-2 r along the bed's soft modes). Before the FIRE start the
 /// 1000-disk bed ended at the 500-step cap.
@@ -563,6 +566,14 @@ fn the_rigid_limit_of_a_1000_disk_stage1_bed_is_the_settled_soft_bed_without_ove
         .as_f64()
         .unwrap();
     assert!(pen <= 1e-9, "penetration {pen:e} r");
+    for c in &rigid.contacts {
+        let r = b.disks[c.i].r.min(b.disks[c.j].r);
+        assert!(c.overlap.abs() <= 1e-9 * r, "{c:?} does not touch");
+    }
+    for c in &rigid.wall_contacts {
+        let r = b.disks[c.i].r;
+        assert!(c.overlap.abs() <= 1e-9 * r, "{c:?} does not touch");
+    }
     let soft = relax(&b, Model::Contact, SolverKind::Newton);
     let mass: f64 = b.disks.iter().map(|d| d.m).sum();
     let rmean = b.disks.iter().map(|d| d.r).sum::<f64>() / b.disks.len() as f64;

@@ -6,24 +6,28 @@
 //! * contact: `min sum_c k/2 s_c^2 + sum_i m_i g du_iy` s.t. `s_c >= 0`,
 //!   `s_c >= o_c - n_c.(du_j - du_i)` (walls: `s >= o + e.du_i`), so that
 //!   `s = max(0, linearised overlap)` at the optimum;
-//! * rigid: `min sum_i m_i g du_iy + eps/2 |du|^2` s.t. `o_c - n_c.(du_j - du_i) <= 0`.
-//!   The small proximal term makes each step well posed (a free disk's
-//!   sideways position is otherwise arbitrary); it vanishes at the fixed point.
+//! * rigid: `min sum_i m_i g du_iy + eps/2 |du|^2 + c sum_c s_c` s.t.
+//!   `o_c - n_c.(du_j - du_i) <= s_c`, `s_c >= 0`. The small proximal term
+//!   makes each step well posed (a free disk's sideways position is
+//!   otherwise arbitrary); it vanishes at the fixed point. The priced slack
+//!   `s` keeps every linearisation feasible (zero wherever the hard
+//!   constraints can be met, [`RIGID_SLACK_PRICE`]).
 //!
 //! Candidate pairs are every pair within `R_i + R_j + 2 sqrt(2) D` of each other, so no
 //! contact can appear unseen inside the trust region. Variables are scaled
 //! (lengths by `L = mean(m) g / k_n`, or the mean radius for rigid; forces by
 //! the mean weight) so the QP data are O(1).
 //!
-//! Rigid forces. With `s = 0` the forces are the multipliers of the
-//! non-penetration rows. Clarabel's multipliers are accurate to its
+//! Rigid forces. The forces are the multipliers of the non-penetration
+//! rows. Clarabel's multipliers are accurate to its
 //! tolerance, ~1e-8 of the mean weight, which does not meet a 1e-9 residual;
 //! so, once the steps have stopped, the forces are recomputed on the QP's
 //! active set (rows whose multiplier exceeds 1e-9 of the largest) as the
 //! weighted least-squares solution of the balance of every disk with the
 //! normals of the *final* positions. Listed `force` is that value (N, >= 0
-//! checked); `overlap` is from the final positions and is <= 0 up to the
-//! second-order error of the last linearisation (reported).
+//! checked); `overlap` is from the final positions, and the bed is
+//! converged only when each listed one is within 1e-9 r of zero (the
+//! second-order error of the last linearisation, reported).
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
@@ -92,7 +96,10 @@ struct Qp {
 fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: bool) -> Qp {
     let n = e.n();
     let nu = 2 * n;
-    let ns = if rigid { 0 } else { t.len() };
+    // Both models have a variable per term: the compression `s` of the
+    // contact model, and for the rigid limit an elastic slack that lets a
+    // step penetrate at a price (below).
+    let ns = t.len();
     let nv = nu + ns;
     // Objective.
     let (mut pi, mut pj, mut pv) = (Vec::new(), Vec::new(), Vec::new());
@@ -115,6 +122,11 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
     for i in 0..n {
         q[2 * i + 1] = e.m[i] * e.g / fscale;
     }
+    if rigid {
+        for k in 0..ns {
+            q[nu + k] = RIGID_SLACK_PRICE;
+        }
+    }
     let p = CscMatrix::new_from_triplets(nv, nv, pi, pj, pv);
     // Constraints A z <= b.
     let (mut ai, mut aj, mut av, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -130,11 +142,9 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
                     aj.push(2 * i + a);
                     av.push(na);
                 }
-                if !rigid {
-                    ai.push(row);
-                    aj.push(nu + k);
-                    av.push(-1.0);
-                }
+                ai.push(row);
+                aj.push(nu + k);
+                av.push(-1.0);
                 b.push(-o / len);
             }
             Term::Wall { i, o, dir, .. } => {
@@ -145,11 +155,9 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
                         av.push(da);
                     }
                 }
-                if !rigid {
-                    ai.push(row);
-                    aj.push(nu + k);
-                    av.push(-1.0);
-                }
+                ai.push(row);
+                aj.push(nu + k);
+                av.push(-1.0);
                 b.push(-o / len);
             }
         }
@@ -207,6 +215,16 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
         iterations: sol.iterations,
     }
 }
+
+/// Price of the rigid limit's penetration slack, in mean weights per mean
+/// radius (the QP's units): where the hard rows can be met by contacts
+/// carrying less than ten thousand mean weights, the slack stays zero and
+/// the step is the hard-constrained one. It makes every linearisation feasible: a row
+/// of disks on the floor pressed between the walls cannot lose its
+/// horizontal overlaps by any first-order move (the disks must rise, a
+/// second-order effect), and from the settled 1e4-disk bed the LP without
+/// it stopped at Clarabel's iteration cap on the first step.
+const RIGID_SLACK_PRICE: f64 = 1e4;
 
 /// Statuses whose iterate is worth trying: the outer acceptance test
 /// (energy or residual decrease) decides, so a QP stopped for lack of
@@ -431,7 +449,14 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
                 .map(|((_, f), l)| (f - l).abs())
                 .fold(0.0, f64::max)
                 / fmax.max(f64::MIN_POSITIVE);
-            let ok = res <= 0.25 * settings.tol && lam.iter().all(|l| *l >= 0.0);
+            // The listed contacts must touch: a step of 1e-3 r (a floor
+            // row's disks rising) leaves ~1e-6 r of gap on the rows it
+            // linearised as closed.
+            let touching = ts.iter().all(|t| match *t {
+                Term::Pair { i, j, o, .. } => o.abs() <= RIGID_OVERLAP * e.r[i].min(e.r[j]),
+                Term::Wall { i, o, .. } => o.abs() <= RIGID_OVERLAP * e.r[i],
+            });
+            let ok = res <= 0.25 * settings.tol && lam.iter().all(|l| *l >= 0.0) && touching;
             polished = Some((ts, lam, res));
             // Done when the listed forces balance and nothing penetrates
             // beyond round-off: a KKT point. Waiting for the steps to stop
