@@ -551,8 +551,9 @@ fn the_rigid_limit_carries_i_m_g_down_a_column() {
 /// The rigid limit of a stage-1 bed: FIRE settles the soft bed, the LPs
 /// remove its overlaps (~1e-5 r). Converged, verified, nothing penetrating
 /// beyond 1e-9 r, every contact that carries a force touching to within
-/// 1e-9 r (until session 18 a contact 5.2e-5 r apart carried one: the
-/// last step had moved the bed by more than its linearisation holds), and
+/// 1e-9 r (on the session-start code of session 18, `generate` on the same
+/// bed listed contacts up to 5.2e-5 r apart: the last step had moved the
+/// bed by more than its linearisation holds), and
 /// its centre of mass above the contact model's, by
 /// less than 1e-3 r (the same rearrangement; the two equilibria differ by up to
 /// ~1e-2 r along the bed's soft modes). Before the FIRE start the

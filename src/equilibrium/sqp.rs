@@ -217,13 +217,13 @@ fn solve_qp(e: &Energy, t: &[Term], len: f64, fscale: f64, radius: f64, rigid: b
 }
 
 /// Price of the rigid limit's penetration slack, in mean weights per mean
-/// radius (the QP's units): where the hard rows can be met by contacts
+/// radius (the QP's units). Where the hard rows can be met by contacts
 /// carrying less than ten thousand mean weights, the slack stays zero and
-/// the step is the hard-constrained one. It makes every linearisation feasible: a row
-/// of disks on the floor pressed between the walls cannot lose its
-/// horizontal overlaps by any first-order move (the disks must rise, a
-/// second-order effect), and from the settled 1e4-disk bed the LP without
-/// it stopped at Clarabel's iteration cap on the first step.
+/// the step is the hard-constrained one. It makes every linearisation
+/// feasible: a row of disks on the floor pressed between the walls cannot
+/// lose its horizontal overlaps by any first-order move (the disks must
+/// rise, a second-order effect), and from the settled 1e4-disk bed the LP
+/// without it stopped at Clarabel's iteration cap on the first step.
 const RIGID_SLACK_PRICE: f64 = 1e4;
 
 /// Statuses whose iterate is worth trying: the outer acceptance test
@@ -449,9 +449,10 @@ pub fn solve_rigid(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
                 .map(|((_, f), l)| (f - l).abs())
                 .fold(0.0, f64::max)
                 / fmax.max(f64::MIN_POSITIVE);
-            // The listed contacts must touch: a step of 1e-3 r (a floor
-            // row's disks rising) leaves ~1e-6 r of gap on the rows it
-            // linearised as closed.
+            // The listed contacts must touch: a step larger than its
+            // linearisation holds leaves gaps on rows it took as closed
+            // (measured before this test: listed contacts up to 5.2e-5 r
+            // apart on the default 1000-disk bed).
             let touching = ts.iter().all(|t| match *t {
                 Term::Pair { i, j, o, .. } => o.abs() <= RIGID_OVERLAP * e.r[i].min(e.r[j]),
                 Term::Wall { i, o, .. } => o.abs() <= RIGID_OVERLAP * e.r[i],
