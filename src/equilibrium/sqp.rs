@@ -292,8 +292,11 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
             status = Status::Converged;
             break;
         }
-        if res < POLISH_BELOW && outer > 0 && radius < 1e-9 * rmin {
-            // The QP has stopped improving: polish below.
+        if outer > 0 && radius < 1e-9 * rmin {
+            // The QP has stopped improving: polish below. Measured at 1e4
+            // disks: from FIRE's 1e-3 the trust region shrank to 1.5e-12
+            // rmin with the residual at 9.3e-3, and the steps crept there
+            // to the 500-step cap (734 s).
             break;
         }
         outer += 1;
@@ -338,7 +341,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // Hessian of the springs the QP compressed) for a few steps while the
     // residual falls. Reported as `polish_steps`.
     let mut polish_steps = 0;
-    if status != Status::Converged && res < POLISH_BELOW {
+    if status != Status::Converged && (res < POLISH_BELOW || radius < 1e-9 * rmin) {
         let mut fac = Factoriser::default();
         for _ in 0..10 {
             if res <= target {
