@@ -257,11 +257,11 @@ fn refused(status: SolverStatus, du: &[f64], radius: f64) -> Option<String> {
     }
 }
 
-/// Residual below which a stalled QP loop stops (collapsed trust region;
-/// was 1e-6) and the QPs' active set is polished by Newton steps on it
-/// (was 1e-4). From FIRE's end (1e-3) on the 1000-disk stage-1 bed the
-/// trust region collapsed and the QPs crept to 1.1e-4 in 500 steps; one
-/// polish step from there reaches 5e-12.
+/// Residual below which the QPs' active set is polished by Newton steps on
+/// it (was 1e-4); a QP loop whose trust region has collapsed stops and is
+/// polished at any residual. From FIRE's end (1e-3) on the 1000-disk
+/// stage-1 bed the trust region collapsed and the QPs crept to 1.1e-4 in
+/// 500 steps; one polish step from there reaches 5e-12.
 const POLISH_BELOW: f64 = 2e-3;
 
 /// Solves the contact model by sequential QPs.
