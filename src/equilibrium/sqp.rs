@@ -287,16 +287,19 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     let mut status = Status::MaxIterations;
     let mut failure = None;
     let mut last_qp = None;
+    // The trust region collapsed: the QPs have stopped improving.
+    let mut stalled = false;
     while outer < max_outer {
         if res <= target {
             status = Status::Converged;
             break;
         }
-        if outer > 0 && radius < 1e-9 * rmin {
-            // The QP has stopped improving: polish below. Measured at 1e4
-            // disks: from FIRE's 1e-3 the trust region shrank to 1.5e-12
-            // rmin with the residual at 9.3e-3, and the steps crept there
-            // to the 500-step cap (734 s).
+        if radius < 1e-9 * rmin {
+            // Polish below, at any residual. Measured at 1e4 disks: from
+            // FIRE's 1e-3 the trust region shrank to 1.5e-12 rmin with the
+            // residual at 9.3e-3, and the steps crept there to the
+            // 500-step cap (734 s).
+            stalled = true;
             break;
         }
         outer += 1;
@@ -325,13 +328,6 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         } else {
             rejected += 1;
             radius *= 0.25;
-            if radius < 1e-14 * rmin {
-                if res >= POLISH_BELOW {
-                    failure = Some("trust region collapsed".into());
-                    status = Status::NumericalFailure;
-                }
-                break;
-            }
         }
     }
     // Polish. Clarabel's accuracy (~1e-10 of the mean weight on the scaled
@@ -341,7 +337,7 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
     // Hessian of the springs the QP compressed) for a few steps while the
     // residual falls. Reported as `polish_steps`.
     let mut polish_steps = 0;
-    if status != Status::Converged && (res < POLISH_BELOW || radius < 1e-9 * rmin) {
+    if status != Status::Converged && (res < POLISH_BELOW || stalled) {
         let mut fac = Factoriser::default();
         for _ in 0..10 {
             if res <= target {
@@ -369,6 +365,10 @@ pub fn solve_contact(bed: &Bed, settings: &EquilibriumSettings) -> Equilibrium {
         if res <= target {
             status = Status::Converged;
         }
+    }
+    if stalled && status != Status::Converged && res >= POLISH_BELOW {
+        failure = Some(format!("trust region collapsed at residual {res:.2e}"));
+        status = Status::NumericalFailure;
     }
     let mut diag = json!({
         "polish_steps": polish_steps,
