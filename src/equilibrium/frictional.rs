@@ -896,29 +896,26 @@ impl<'a> Solve<'a> {
             };
             let mut na = NonAssociated::new(stiff, &p.op);
             let polished = problem::polish(p, &mut na, classes.clone(), opts(3, 1e-3 * tol, false));
-            let (gmres, capped) = (na.iterations, na.capped);
+            let mut entry = json!({
+                "gmres_iterations": na.iterations,
+                "s": t0.elapsed().as_secs_f64(),
+            });
             match polished {
                 Ok(pol) => {
                     self.iterations += pol.rounds;
-                    self.log.push(json!({
-                        "nonassociated_rounds": pol.rounds,
-                        "gmres_iterations": gmres,
-                        "converged": pol.converged,
-                        "s": t0.elapsed().as_secs_f64(),
-                        "linear_residual": pol.residual,
-                    }));
+                    entry["nonassociated_rounds"] = json!(pol.rounds);
+                    entry["converged"] = json!(pol.converged);
+                    entry["linear_residual"] = json!(pol.residual);
+                    self.log.push(entry);
                     if pol.converged {
                         return Some(Ok(pol));
                     }
                 }
                 // GMRES gave up: the try failed, the step goes on.
-                Err(e) if capped > 0 => {
-                    self.log.push(json!({
-                        "gmres_iterations": gmres,
-                        "converged": false,
-                        "s": t0.elapsed().as_secs_f64(),
-                        "nonassociated_failure": e,
-                    }));
+                Err(e) if na.capped > 0 => {
+                    entry["converged"] = json!(false);
+                    entry["nonassociated_failure"] = json!(e);
+                    self.log.push(entry);
                 }
                 Err(e) => return Some(Err(e)),
             }
