@@ -639,6 +639,22 @@ fn the_bimodal_beds_whose_dilated_contacts_let_a_light_disk_fall_converge() {
     converges_and_verifies(&bernoulli_stage1_bed(2526727519677639171));
 }
 
+/// The default lognormal bed of 3000 disks has light disks wedged in wide
+/// pockets (844 and 2845), both support contacts at the friction limit
+/// with opposite slips: classed sliding, each is a near-mechanism, and no
+/// polish of the interior point's classes or of Clarabel's balances it.
+/// Below residual 1e-4 the step went to ADMM, which spent 19 428
+/// iterations and the solve's iteration cap (`max-iterations`, residual
+/// 3.3e-5). The interior point's own iterate now stands in for ADMM.
+#[test]
+fn a_lognormal_bed_with_light_disks_wedged_at_the_friction_limit_converges() {
+    converges_and_verifies(&stage1_bed_of(
+        3000,
+        1,
+        granpack::sizes::DistKind::Lognormal,
+    ));
+}
+
 /// The default 2e4-disk bed cannot stand at mu = tan 30 deg: one light disk
 /// near the top (19935) falls and three move with it. Clarabel certifies
 /// that in 209 s (`--solver qp`, the same four disks, also with the wider

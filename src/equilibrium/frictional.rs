@@ -379,6 +379,9 @@ struct Solve<'a> {
     stiff: Option<Stiffness>,
     /// The last converged interior-point iterate (warm start of the next step).
     ipm_warm: Option<ipm::IpmWarm>,
+    /// A converged interior point's iterate whose classes did not polish,
+    /// with its merit: the step if neither Clarabel's classes polish.
+    inexact_fallback: Option<(Polished, f64)>,
     /// The support-tree route's first converged interior-point iterate (at
     /// the stage-1 geometry), kept for the re-linearisation if the route
     /// declines.
@@ -436,6 +439,7 @@ impl<'a> Solve<'a> {
             admm: None,
             stiff: None,
             ipm_warm: None,
+            inexact_fallback: None,
             tree_warm: None,
             last_residual: f64::INFINITY,
             nonassociated_below: NONASSOCIATED_BELOW,
@@ -1151,31 +1155,44 @@ impl<'a> Solve<'a> {
         // residual; the solve still ends only where the final geometry
         // balances.
         let far = self.last_residual > INEXACT_ABOVE || self.bed.disks.len() > LP_CHECK_MAX_DISKS;
-        if !pol.converged && sol.merit <= inexact_merit && far {
-            // Far from the final geometry a step need not be exact: the next
-            // re-linearisation corrects it, and the last steps are polished.
-            // Degenerate contacts that defeat the polish here (measured at
-            // 1e4 disks: every step from the third) would otherwise send the
-            // step to ADMM, 35-70 s each.
-            self.log
-                .push(json!({ "inexact_step": true, "ipm_merit": sol.merit }));
+        if !pol.converged && sol.merit <= inexact_merit {
             // Its forces are inside the cones to the solve's accuracy only;
             // with the compatible increment such a step can end the solve,
             // and the forces listed must be admissible.
-            let mut f = sol.f;
+            let mut f = sol.f.clone();
             for fc in f.chunks_mut(2) {
                 fc[0] = fc[0].max(0.0);
                 fc[1] = fc[1].clamp(-p.mu * fc[0], p.mu * fc[0]);
             }
-            return Some(Step::Solved(Polished {
+            let inexact = Polished {
                 f,
-                delta: sol.delta,
-                classes: sol.classes,
+                delta: sol.delta.clone(),
+                classes: sol.classes.clone(),
                 rounds: 0,
                 converged: true,
                 settled: true,
                 residual: sol.merit,
-            }));
+            };
+            if far {
+                // Far from the final geometry a step need not be exact: the
+                // next re-linearisation corrects it, and the last steps are
+                // polished. Degenerate contacts that defeat the polish here
+                // (measured at 1e4 disks: every step from the third) would
+                // otherwise send the step to ADMM, 35-70 s each.
+                self.log
+                    .push(json!({ "inexact_step": true, "ipm_merit": sol.merit }));
+                return Some(Step::Solved(inexact));
+            }
+            // Nearer the end Clarabel's classes come first, and this iterate
+            // stands in for ADMM if they do not polish either. Measured on
+            // the default lognormal 3000-disk bed: light disks wedged in wide
+            // pockets, both supports at the friction limit, are
+            // near-mechanisms that no class set polishes; from step 12 ADMM
+            // spent 19 428 iterations there and the bed ended at the
+            // iteration cap (residual 3.3e-5, 15.8 s). With this iterate it
+            // converges in 23 steps (7.3 s). Taking it before Clarabel
+            // instead turned two of Table 2's converged beds infeasible.
+            self.inexact_fallback = Some((inexact, sol.merit));
         }
         if !pol.converged {
             // Degenerate contacts (on a cone's edge) can defeat the polish
@@ -1209,6 +1226,7 @@ impl<'a> Solve<'a> {
     /// it (a certificate in ~0.1 s at 1e3 disks where ADMM needs its
     /// iteration cap), ADMM above.
     fn step_scalable(&mut self, p: &Problem) -> Step {
+        self.inexact_fallback = None;
         match self.step_warm(p) {
             Some(Ok(pol)) => return Step::Solved(pol),
             Some(Err(e)) => return Step::Failed(Status::NumericalFailure, e),
@@ -1224,8 +1242,19 @@ impl<'a> Solve<'a> {
                 // Clarabel's classes can defeat the polish too (degenerate
                 // contacts); ADMM settles those.
                 Step::Failed(..) => self.classes = None,
-                s => return s,
+                s => {
+                    self.inexact_fallback = None;
+                    return s;
+                }
             }
+        }
+        if let Some((inexact, merit)) = self.inexact_fallback.take() {
+            self.log.push(json!({
+                "inexact_step": true,
+                "ipm_merit": merit,
+                "in_place_of": "admm",
+            }));
+            return Step::Solved(inexact);
         }
         self.step_admm(p)
     }
