@@ -1189,9 +1189,9 @@ impl<'a> Solve<'a> {
             // pockets, both supports at the friction limit, are
             // near-mechanisms that no class set polishes; from step 12 ADMM
             // spent 19 428 iterations there and the bed ended at the
-            // iteration cap (residual 3.3e-5, 15.8 s). With this iterate it
-            // converges in 23 steps (7.3 s). Taking it before Clarabel
-            // instead turned two of Table 2's converged beds infeasible.
+            // iteration cap (residual 3.3e-5). With this iterate it
+            // converges in 23 steps. Taking it before Clarabel instead
+            // turned two of Table 2's converged beds infeasible.
             self.inexact_fallback = Some((inexact, sol.merit));
         }
         if !pol.converged {
