@@ -162,6 +162,14 @@ const NONASSOCIATED_RETRY: f64 = 0.3;
 /// step 54, with this at 0.21, after 14 steps whose moved residual stayed
 /// at 0.8-7.6e-9.
 const MISMATCH_TOL: f64 = 0.25;
+/// Steps a solve may take by a converged interior point's iterate in place
+/// of ADMM (at or below [`LP_CHECK_MAX_DISKS`] disks). The beds it helped
+/// took 1-3; where it goes on, the residual creeps at the iterate's
+/// accuracy floor (its merit is relative to the mean weight, the residual
+/// to each disk's own): on the bernoulli 5000-disk bed of seed 4 the wider
+/// near pairs' retry crept at ~1e-6 to the 200-step cap, each step with a
+/// Clarabel solve, 493 s against ADMM's 50 s to the same verdict.
+const MAX_INEXACT_FALLBACKS: usize = 5;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
 /// Largest interior-point merit whose iterate may stand in for an exact
@@ -382,6 +390,8 @@ struct Solve<'a> {
     /// A converged interior point's iterate whose classes did not polish,
     /// with its merit: the step if neither Clarabel's classes polish.
     inexact_fallback: Option<(Polished, f64)>,
+    /// Steps taken so far by that iterate.
+    fallbacks: usize,
     /// The support-tree route's first converged interior-point iterate (at
     /// the stage-1 geometry), kept for the re-linearisation if the route
     /// declines.
@@ -440,6 +450,7 @@ impl<'a> Solve<'a> {
             stiff: None,
             ipm_warm: None,
             inexact_fallback: None,
+            fallbacks: 0,
             tree_warm: None,
             last_residual: f64::INFINITY,
             nonassociated_below: NONASSOCIATED_BELOW,
@@ -1248,7 +1259,12 @@ impl<'a> Solve<'a> {
                 }
             }
         }
-        if let Some((inexact, merit)) = self.inexact_fallback.take() {
+        if let Some((inexact, merit)) = self
+            .inexact_fallback
+            .take()
+            .filter(|_| self.fallbacks < MAX_INEXACT_FALLBACKS)
+        {
+            self.fallbacks += 1;
             self.log.push(json!({
                 "inexact_step": true,
                 "ipm_merit": merit,
