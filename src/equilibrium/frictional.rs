@@ -1235,7 +1235,8 @@ impl<'a> Solve<'a> {
     /// interior-point solve from scratch; where that does not settle (an
     /// infeasible or degenerate program), Clarabel on beds small enough for
     /// it (a certificate in ~0.1 s at 1e3 disks where ADMM needs its
-    /// iteration cap), ADMM above.
+    /// iteration cap), then the interior point's converged iterate (up to
+    /// [`MAX_INEXACT_FALLBACKS`] a solve), else ADMM.
     fn step_scalable(&mut self, p: &Problem) -> Step {
         self.inexact_fallback = None;
         match self.step_warm(p) {
