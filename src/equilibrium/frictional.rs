@@ -387,9 +387,9 @@ struct Solve<'a> {
     stiff: Option<Stiffness>,
     /// The last converged interior-point iterate (warm start of the next step).
     ipm_warm: Option<ipm::IpmWarm>,
-    /// A converged interior point's iterate whose classes did not polish,
-    /// with its merit: the step if neither Clarabel's classes polish.
-    inexact_fallback: Option<(Polished, f64)>,
+    /// A converged interior point's iterate whose classes did not polish
+    /// (its `residual` the merit): the step if Clarabel's do not polish either.
+    inexact_fallback: Option<Polished>,
     /// Steps taken so far by that iterate.
     fallbacks: usize,
     /// The support-tree route's first converged interior-point iterate (at
@@ -1203,7 +1203,7 @@ impl<'a> Solve<'a> {
             // iteration cap (residual 3.3e-5). With this iterate it
             // converges in 23 steps. Taking it before Clarabel instead
             // turned two of Table 2's converged beds infeasible.
-            self.inexact_fallback = Some((inexact, sol.merit));
+            self.inexact_fallback = Some(inexact);
         }
         if !pol.converged {
             // Degenerate contacts (on a cone's edge) can defeat the polish
@@ -1260,7 +1260,7 @@ impl<'a> Solve<'a> {
                 }
             }
         }
-        if let Some((inexact, merit)) = self
+        if let Some(inexact) = self
             .inexact_fallback
             .take()
             .filter(|_| self.fallbacks < MAX_INEXACT_FALLBACKS)
@@ -1268,7 +1268,7 @@ impl<'a> Solve<'a> {
             self.fallbacks += 1;
             self.log.push(json!({
                 "inexact_step": true,
-                "ipm_merit": merit,
+                "ipm_merit": inexact.residual,
                 "in_place_of": "admm",
             }));
             return Step::Solved(inexact);
