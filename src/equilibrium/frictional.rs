@@ -1074,7 +1074,7 @@ impl<'a> Solve<'a> {
             Ok(s) => s,
             Err(e) => return Some(Step::Failed(Status::NumericalFailure, e)),
         };
-        let sol = match ipm::solve(p, stiff, IPM_EPS, IPM_MAX_ITER, warm.as_ref()) {
+        let mut sol = match ipm::solve(p, stiff, IPM_EPS, IPM_MAX_ITER, warm.as_ref()) {
             Ok(s) => s,
             Err(e) => {
                 // Near the solution the reduced matrix can lose definiteness
@@ -1169,16 +1169,21 @@ impl<'a> Solve<'a> {
         if !pol.converged && sol.merit <= inexact_merit {
             // Its forces are inside the cones to the solve's accuracy only;
             // with the compatible increment such a step can end the solve,
-            // and the forces listed must be admissible.
-            let mut f = sol.f.clone();
+            // and the forces listed must be admissible. Only the ADMM start
+            // below needs the raw forces kept.
+            let mut f = if far {
+                std::mem::take(&mut sol.f)
+            } else {
+                sol.f.clone()
+            };
             for fc in f.chunks_mut(2) {
                 fc[0] = fc[0].max(0.0);
                 fc[1] = fc[1].clamp(-p.mu * fc[0], p.mu * fc[0]);
             }
             let inexact = Polished {
                 f,
-                delta: sol.delta.clone(),
-                classes: sol.classes.clone(),
+                delta: std::mem::take(&mut sol.delta),
+                classes: std::mem::take(&mut sol.classes),
                 rounds: 0,
                 converged: true,
                 settled: true,
@@ -1254,10 +1259,7 @@ impl<'a> Solve<'a> {
                 // Clarabel's classes can defeat the polish too (degenerate
                 // contacts); ADMM settles those.
                 Step::Failed(..) => self.classes = None,
-                s => {
-                    self.inexact_fallback = None;
-                    return s;
-                }
+                s => return s,
             }
         }
         if let Some(inexact) = self
