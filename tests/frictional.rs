@@ -388,8 +388,8 @@ fn converges_by_re_linearisation(n: usize, seed: u64) -> Equilibrium {
 }
 
 /// Its last step's forces stand at the positions they were solved at,
-/// balanced there to the solve's accuracy (measured 5.7e-13; after that
-/// step's move, as before session 17, 8.5e-11).
+/// balanced there to the solve's accuracy (measured 2.1e-12, 5.7e-13 before
+/// the geometric term; after that step's move, as before session 17, 8.5e-11).
 #[test]
 fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
     let eq = converges_by_re_linearisation_without_admm(3000, GenerateSettings::default().seed);

@@ -403,6 +403,10 @@ struct Solve<'a> {
     nonassociated_below: f64,
     /// Whether the last warm polish failed to settle.
     warm_failed: bool,
+    /// Whether the non-associated solve takes the geometric term (a Newton
+    /// step on the nonlinear balance); off for the rest of the solve once
+    /// such a step raised the residual.
+    geometric: bool,
     /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
     weight: f64,
     length: f64,
@@ -455,6 +459,7 @@ impl<'a> Solve<'a> {
             last_residual: f64::INFINITY,
             nonassociated_below: NONASSOCIATED_BELOW,
             warm_failed: false,
+            geometric: true,
             weight,
             length: weight / bed.material.k_n,
             iterations: 0,
@@ -481,6 +486,27 @@ impl<'a> Solve<'a> {
         let mat = &bed.material;
         let geom = network::geometry(bed, &self.links, &self.u);
         let op = network::Operator::new(bed.disks.len(), &self.links, &geom);
+        // The geometric term about the last step's forces (the support-tree
+        // route keeps no forces between its rounds).
+        let geometric = if self.pure_forces {
+            Vec::new()
+        } else {
+            let distance: Vec<f64> = (self.links.iter().zip(&geom.overlap))
+                .map(|(l, ov)| match l.other {
+                    network::Other::Disk(j) => {
+                        (bed.disks[l.i].r + bed.disks[j].r - ov) / self.length
+                    }
+                    network::Other::Wall(_) => 0.0,
+                })
+                .collect();
+            let f: Vec<f64> = self
+                .force
+                .iter()
+                .flatten()
+                .map(|v| v / self.weight)
+                .collect();
+            problem::geometric_term(&op, &distance, &f)
+        };
         let mut a = Vec::with_capacity(2 * self.links.len());
         for (c, ov) in geom.overlap.iter().enumerate() {
             if self.pure_forces {
@@ -504,6 +530,7 @@ impl<'a> Solve<'a> {
             scale,
             mu: mat.mu,
             kappa: mat.k_t / mat.k_n,
+            geometric,
         }
     }
 
@@ -566,10 +593,25 @@ impl<'a> Solve<'a> {
             // on it then rolled off by 2 r). The increment taken is the one
             // compatible with the forces without dilatancy.
             let mut pol = pol;
-            match self
-                .stiffness(&p)
-                .and_then(|stiff| problem::compatible_increment(&p, stiff, &pol.classes, &pol.f))
-            {
+            let newton = pol.compatible && self.geometric;
+            // A Newton step can run along a near-mechanism that only the
+            // geometric term holds (measured on a uniform 1000-disk bed: from
+            // residual 3.8e-5 to 8.2e-3, then 48), so it is undone if it
+            // does not cut the residual.
+            let before = newton.then(|| {
+                (
+                    self.u.clone(),
+                    self.theta.clone(),
+                    self.force.clone(),
+                    self.classes.clone(),
+                )
+            });
+            match self.stiffness(&p).and_then(|stiff| {
+                if pol.compatible {
+                    return Ok(std::mem::take(&mut pol.delta));
+                }
+                problem::compatible_increment(&p, stiff, &pol.classes, &pol.f)
+            }) {
                 Ok(delta) => pol.delta = delta,
                 Err(e) => {
                     status = Status::NumericalFailure;
@@ -622,6 +664,16 @@ impl<'a> Solve<'a> {
             self.classes = Some(pol.classes);
             let eq = self.assemble(Status::MaxIterations, 0.0, json!({}));
             residual = crate::balance::residuals(&eq.applied_to(self.bed, Model::Frictional)).max();
+            if let Some((u, theta, force, classes)) = before
+                && residual > self.last_residual
+            {
+                (self.u, self.theta, self.force, self.classes) = (u, theta, force, classes);
+                self.geometric = false;
+                if let Some(entry) = self.log.last_mut() {
+                    entry["undone"] = json!(residual);
+                }
+                continue;
+            }
             history.push(residual);
             self.last_residual = residual;
             let added = self.add_closed_pairs();
@@ -636,6 +688,12 @@ impl<'a> Solve<'a> {
             }
             if self.iterations >= self.inner_cap {
                 break;
+            }
+            // A Newton step (the non-associated solve with the geometric
+            // term) is no step of the fixed-point map the mixing extrapolates.
+            if newton {
+                anderson.reset();
+                continue;
             }
             // Not after the last step: the bed reported is a solved one.
             if residual <= ANDERSON_BELOW && outer < MAX_OUTER && anderson_off_at.is_none() {
@@ -905,12 +963,18 @@ impl<'a> Solve<'a> {
         let t0 = Instant::now();
         let tol = self.tol;
         if !self.pure_forces && self.last_residual <= self.nonassociated_below {
+            let newton = self.geometric;
             let stiff = match self.stiffness(p) {
                 Ok(s) => s,
                 Err(e) => return Some(Err(e)),
             };
-            let mut na = NonAssociated::new(stiff, &p.op);
-            let polished = problem::polish(p, &mut na, classes.clone(), opts(3, 1e-3 * tol, false));
+            let geometric = if newton { &p.geometric[..] } else { &[] };
+            let mut na = NonAssociated::new(stiff, &p.op, geometric);
+            let na_opts = PolishOptions {
+                geometric: newton,
+                ..opts(3, 1e-3 * tol, false)
+            };
+            let polished = problem::polish(p, &mut na, classes.clone(), na_opts);
             let mut entry = json!({
                 "gmres_iterations": na.iterations,
                 "s": t0.elapsed().as_secs_f64(),
@@ -1188,6 +1252,7 @@ impl<'a> Solve<'a> {
                 converged: true,
                 settled: true,
                 residual: sol.merit,
+                compatible: false,
             };
             if far {
                 // Far from the final geometry a step need not be exact: the
@@ -1582,6 +1647,7 @@ fn opts(max_rounds: usize, target: f64, strict: bool) -> PolishOptions {
         target,
         strict,
         reuse: false,
+        geometric: false,
     }
 }
 

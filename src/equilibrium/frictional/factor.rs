@@ -490,6 +490,8 @@ struct Supernode {
 pub(crate) struct NonAssociated<'a> {
     stiff: &'a mut Stiffness,
     op: &'a Operator,
+    /// The geometric term, subtracted from the system (empty: none).
+    geometric: &'a [[f64; 4]],
     classes: Vec<Class>,
     mu: f64,
     kappa: f64,
@@ -519,10 +521,11 @@ const GMRES_TOL: f64 = 1e-10;
 impl<'a> NonAssociated<'a> {
     /// The system of `op` (the one every later `factor_classes` is given),
     /// preconditioned on `stiff`'s storage.
-    pub fn new(stiff: &'a mut Stiffness, op: &'a Operator) -> Self {
+    pub fn new(stiff: &'a mut Stiffness, op: &'a Operator, geometric: &'a [[f64; 4]]) -> Self {
         NonAssociated {
             stiff,
             op,
+            geometric,
             classes: Vec::new(),
             mu: 0.0,
             kappa: 0.0,
@@ -551,6 +554,7 @@ impl<'a> NonAssociated<'a> {
         for ((o, d), v) in out.iter_mut().zip(self.stiff.diagonal_shift()).zip(x) {
             *o += d * v;
         }
+        super::problem::add_geometric(self.op, self.geometric, x, -1.0, out);
     }
 }
 

@@ -24,6 +24,12 @@ pub(crate) struct Problem {
     pub mu: f64,
     /// `k_t / k_n`.
     pub kappa: f64,
+    /// Geometric term per contact, `[a_x, a_y, t_x, t_y]`: as the normal of
+    /// a pair turns with the relative translation `du = delta_j - delta_i`,
+    /// the load of the linearisation point's forces on disk `i` changes by
+    /// `-(t . du) a` (on `j` by the opposite), `a = (f_n t + f_t n) / d`
+    /// with `d` the centre distance; zero for walls (their normals stay).
+    pub geometric: Vec<[f64; 4]>,
 }
 
 /// Projection of `(f_n, f_t)` onto the cone `|f_t| <= mu f_n` in the metric
@@ -91,15 +97,18 @@ impl Problem {
     /// (force norm and torque, as `balance` measures them).
     pub fn balance_residual(&self, f: &[f64], r: &mut [f64]) -> f64 {
         self.op.apply(f, r);
-        let mut worst = 0.0f64;
-        for (k, s) in self.scale.iter().enumerate() {
-            for q in 0..3 {
-                r[3 * k + q] = self.b[3 * k + q] - r[3 * k + q];
-            }
-            let force = r[3 * k].hypot(r[3 * k + 1]);
-            worst = worst.max(force.max(r[3 * k + 2].abs()) / s);
+        for (rk, bk) in r.iter_mut().zip(&self.b) {
+            *rk = bk - *rk;
         }
-        worst
+        worst_residual(&self.scale, r)
+    }
+
+    /// `out += sign * G delta`, `G` the geometric term (see [`Problem::geometric`]).
+    pub fn add_geometric(&self, delta: &[f64], sign: f64, out: &mut [f64]) {
+        if self.geometric.is_empty() {
+            return;
+        }
+        add_geometric(&self.op, &self.geometric, delta, sign, out);
     }
 
     /// Classes from the projection of the trial (sticking) forces at `g = B^T delta`.
@@ -110,6 +119,61 @@ impl Problem {
             *class = project(tn, tt, self.mu, self.kappa).2;
         }
     }
+}
+
+/// The geometric term of forces `f` on `op`'s contacts (see
+/// [`Problem::geometric`]), `distance` the centre distance of each pair
+/// in the units of the increment (walls: unused).
+pub(crate) fn geometric_term(op: &Operator, distance: &[f64], f: &[f64]) -> Vec<[f64; 4]> {
+    (0..op.n_contacts())
+        .map(|c| {
+            if op.j[c] == super::network::WALL {
+                return [0.0; 4];
+            }
+            let n = op.normal[c];
+            let t = [-n[1], n[0]];
+            let (fn_, ft) = (f[2 * c], f[2 * c + 1]);
+            let d = distance[c];
+            [
+                (fn_ * t[0] + ft * n[0]) / d,
+                (fn_ * t[1] + ft * n[1]) / d,
+                t[0],
+                t[1],
+            ]
+        })
+        .collect()
+}
+
+/// `out += sign * G delta` for the geometric term `geo` of `op`'s contacts.
+pub(crate) fn add_geometric(
+    op: &Operator,
+    geo: &[[f64; 4]],
+    delta: &[f64],
+    sign: f64,
+    out: &mut [f64],
+) {
+    for (c, a) in geo.iter().enumerate() {
+        let j = op.j[c];
+        if j == super::network::WALL {
+            continue;
+        }
+        let (i, j) = (3 * op.i[c], 3 * j);
+        let s = sign * (a[2] * (delta[j] - delta[i]) + a[3] * (delta[j + 1] - delta[i + 1]));
+        out[i] -= s * a[0];
+        out[i + 1] -= s * a[1];
+        out[j] += s * a[0];
+        out[j + 1] += s * a[1];
+    }
+}
+
+/// The per-disk worst of `r` over `scale` (force norm and torque).
+fn worst_residual(scale: &[f64], r: &[f64]) -> f64 {
+    let mut worst = 0.0f64;
+    for (k, s) in scale.iter().enumerate() {
+        let force = r[3 * k].hypot(r[3 * k + 1]);
+        worst = worst.max(force.max(r[3 * k + 2].abs()) / s);
+    }
+    worst
 }
 
 /// Result of the polish.
@@ -131,6 +195,9 @@ pub(crate) struct Polished {
     pub settled: bool,
     /// Largest per-disk balance residual of the linearised problem.
     pub residual: f64,
+    /// Whether `delta` is already compatible with `f` (non-associated
+    /// sliding: no dilatancy), so the caller keeps it.
+    pub compatible: bool,
 }
 
 /// Relative size of the diagonal shift that keeps zero-energy modes factorable.
@@ -164,6 +231,9 @@ pub(crate) struct PolishOptions {
     /// refinement balances in 3-4 (the interior point's last factor is no
     /// such matrix: its refinement stalled at 1e-2).
     pub reuse: bool,
+    /// Balance with the geometric term (a Newton step on the nonlinear
+    /// balance); the reduced system must include it too.
+    pub geometric: bool,
 }
 
 /// Refines `delta` from zero on the current factorisation until the balance
@@ -174,6 +244,7 @@ fn refine(
     stiff: &mut dyn Reduced,
     classes: &[Class],
     associated: bool,
+    geometric: bool,
     target: f64,
     steps: usize,
     delta: &mut [f64],
@@ -186,6 +257,7 @@ fn refine(
     p.forces(classes, g, f, associated);
     let mut residual = p.balance_residual(f, r);
     let mut best = f64::INFINITY;
+    let geometric = geometric && !p.geometric.is_empty();
     for _ in 0..steps {
         if residual <= target || residual > 0.5 * best {
             break;
@@ -200,6 +272,10 @@ fn refine(
         p.op.apply_t(delta, g);
         p.forces(classes, g, f, associated);
         residual = p.balance_residual(f, r);
+        if geometric {
+            p.add_geometric(delta, -1.0, r);
+            residual = worst_residual(&p.scale, r);
+        }
     }
     residual
 }
@@ -223,6 +299,7 @@ pub(crate) fn polish(
         target,
         strict,
         reuse,
+        geometric,
     } = opts;
     // Strict rounds solve the convex program (associated); the others are
     // the non-associated re-linearisation steps.
@@ -245,6 +322,7 @@ pub(crate) fn polish(
                 stiff,
                 &classes,
                 associated,
+                geometric,
                 target,
                 REUSE_STEPS,
                 &mut delta,
@@ -261,6 +339,7 @@ pub(crate) fn polish(
                 stiff,
                 &classes,
                 associated,
+                geometric,
                 target,
                 REFINE_STEPS,
                 &mut delta,
@@ -344,6 +423,7 @@ pub(crate) fn polish(
                 converged: balanced,
                 settled: true,
                 residual,
+                compatible: !associated,
             });
         }
         let cycle = prev_sets.contains(&next);
@@ -367,6 +447,7 @@ pub(crate) fn polish(
                 // At the round cap with classes still changing they did not settle.
                 settled: admissible && cycle,
                 residual,
+                compatible: !associated,
             });
         }
         prev_sets.push(std::mem::replace(&mut classes, next));

@@ -156,6 +156,46 @@ proptest! {
         }
     }
 
+    /// The geometric term is the derivative of the net loads `B f` of fixed
+    /// forces as the pairs' normals turn with the disks' translations.
+    #[test]
+    fn the_geometric_term_is_the_derivative_of_the_net_loads_of_fixed_forces(
+        (pts, f, dir) in config()
+    ) {
+        let bed = bed_at(&pts, 10.0);
+        let n = pts.len();
+        let links = all_links(n);
+        let zero = vec![[0.0; 2]; n];
+        let geom = network::geometry(&bed, &links, &zero);
+        let op = Operator::new(n, &links, &geom);
+        let distance: Vec<f64> = links
+            .iter()
+            .zip(&geom.overlap)
+            .map(|(l, ov)| match l.other {
+                Other::Disk(j) => bed.disks[l.i].r + bed.disks[j].r - ov,
+                Other::Wall(_) => 0.0,
+            })
+            .collect();
+        // Coincident centres have no normal.
+        prop_assume!(links.iter().zip(&distance).all(|(l, d)| matches!(l.other, Other::Wall(_)) || *d > 1e-2));
+        let geo = super::problem::geometric_term(&op, &distance, &f);
+        let mut gd = vec![0.0; 3 * n];
+        super::problem::add_geometric(&op, &geo, &dir, 1.0, &mut gd);
+        let h = 1e-6;
+        let loads = |s: f64| {
+            let u: Vec<[f64; 2]> = (0..n).map(|k| [s * dir[3 * k], s * dir[3 * k + 1]]).collect();
+            let op = Operator::new(n, &links, &network::geometry(&bed, &links, &u));
+            let mut bf = vec![0.0; 3 * n];
+            op.apply(&f, &mut bf);
+            bf
+        };
+        let (bp, bm) = (loads(h), loads(-h));
+        for k in 0..3 * n {
+            let fd = (bp[k] - bm[k]) / (2.0 * h);
+            prop_assert!((fd - gd[k]).abs() < 1e-5 * gd[k].abs().max(1.0), "row {k}: {fd} vs {}", gd[k]);
+        }
+    }
+
     /// The normals the program balances are the written positions' own, bit
     /// for bit, however far from the origin (fine disks 14 cm out, as on the
     /// default 1e5-disk bed): forces it balances are balanced in the file.
@@ -348,7 +388,7 @@ fn non_associated_gmres_solves_the_assembled_system() {
         })
         .collect();
     let mut stiff = Stiffness::new(&op).expect("pattern");
-    let mut na = NonAssociated::new(&mut stiff, &op);
+    let mut na = NonAssociated::new(&mut stiff, &op, &[]);
     na.factor_classes(&op, &classes, mu, kappa, 1e-12)
         .expect("factorable");
     let rel = relative_residual(&op, &classes, (mu, kappa), &mut |x| na.solve(x));
@@ -411,6 +451,7 @@ fn a_polish_on_the_previous_geometrys_factor_gives_the_fresh_polishs_forces() {
         target: 1e-12,
         strict: true,
         reuse,
+        geometric: false,
     };
     let p0 = solve.linearise();
     let mut stiff = Stiffness::new(&p0.op).expect("pattern");
@@ -459,6 +500,7 @@ fn the_compatible_increment_fits_the_forces_without_dilatancy() {
         target: 1e-12,
         strict: true,
         reuse: false,
+        geometric: false,
     };
     // Misfit of the overlaps (loaded contacts) and stretches (sticking ones).
     let misfit = |classes: &[Class], f: &[f64], delta: &[f64]| {
