@@ -960,43 +960,55 @@ impl<'a> Solve<'a> {
     /// no classes yet or neither settles (the caller then runs Clarabel or ADMM).
     fn step_warm(&mut self, p: &Problem) -> Option<std::result::Result<Polished, String>> {
         let classes = self.classes.clone()?;
-        let t0 = Instant::now();
         let tol = self.tol;
         if !self.pure_forces && self.last_residual <= self.nonassociated_below {
-            let newton = self.geometric;
-            let stiff = match self.stiffness(p) {
-                Ok(s) => s,
-                Err(e) => return Some(Err(e)),
-            };
-            let geometric = if newton { &p.geometric[..] } else { &[] };
-            let mut na = NonAssociated::new(stiff, &p.op, geometric);
-            let na_opts = PolishOptions {
-                geometric: newton,
-                ..opts(3, 1e-3 * tol, false)
-            };
-            let polished = problem::polish(p, &mut na, classes.clone(), na_opts);
-            let mut entry = json!({
-                "gmres_iterations": na.iterations,
-                "s": t0.elapsed().as_secs_f64(),
-            });
-            match polished {
-                Ok(pol) => {
-                    self.iterations += pol.rounds;
-                    entry["nonassociated_rounds"] = json!(pol.rounds);
-                    entry["converged"] = json!(pol.converged);
-                    entry["linear_residual"] = json!(pol.residual);
-                    self.log.push(entry);
-                    if pol.converged {
-                        return Some(Ok(pol));
+            // With the geometric term first; where GMRES gives up on that
+            // system, again without it (measured on a uniform 2000-disk bed,
+            // seed 5: the try with the term ended at the restart cap where
+            // the plain one converged, and every later try failed the same
+            // way, 67 steps against 42).
+            let tries: &[bool] = if self.geometric { &[true, false] } else { &[false] };
+            for &newton in tries {
+                let t0 = Instant::now();
+                let stiff = match self.stiffness(p) {
+                    Ok(s) => s,
+                    Err(e) => return Some(Err(e)),
+                };
+                let geometric = if newton { &p.geometric[..] } else { &[] };
+                let mut na = NonAssociated::new(stiff, &p.op, geometric);
+                let na_opts = PolishOptions {
+                    geometric: newton,
+                    ..opts(3, 1e-3 * tol, false)
+                };
+                let polished = problem::polish(p, &mut na, classes.clone(), na_opts);
+                let mut entry = json!({
+                    "gmres_iterations": na.iterations,
+                    "geometric": newton,
+                    "s": t0.elapsed().as_secs_f64(),
+                });
+                match polished {
+                    Ok(pol) => {
+                        self.iterations += pol.rounds;
+                        entry["nonassociated_rounds"] = json!(pol.rounds);
+                        entry["converged"] = json!(pol.converged);
+                        entry["linear_residual"] = json!(pol.residual);
+                        self.log.push(entry);
+                        if pol.converged {
+                            if !newton && self.geometric {
+                                self.geometric = false;
+                            }
+                            return Some(Ok(pol));
+                        }
+                        break;
                     }
+                    // GMRES gave up: the try failed, the step goes on.
+                    Err(e) if na.capped > 0 => {
+                        entry["converged"] = json!(false);
+                        entry["nonassociated_failure"] = json!(e);
+                        self.log.push(entry);
+                    }
+                    Err(e) => return Some(Err(e)),
                 }
-                // GMRES gave up: the try failed, the step goes on.
-                Err(e) if na.capped > 0 => {
-                    entry["converged"] = json!(false);
-                    entry["nonassociated_failure"] = json!(e);
-                    self.log.push(entry);
-                }
-                Err(e) => return Some(Err(e)),
             }
             // Not again until the residual has fallen a few times (measured
             // at 1e4 disks: it failed on every other step between 1e-4 and
