@@ -655,6 +655,71 @@ fn a_lognormal_bed_with_light_disks_wedged_at_the_friction_limit_converges() {
     ));
 }
 
+/// Converged and verified; returns the number of re-linearisation steps
+/// and the non-associated tries (whether with the geometric term, whether
+/// converged) from the step log.
+fn steps_and_tries(b: &Bed) -> (u64, Vec<(bool, bool)>) {
+    let eq = solve(b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    assert!(residual(b, &eq) <= 1e-9);
+    assert_verifies(b, &eq);
+    let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
+    let tries = eq.diagnostics["steps"]
+        .as_array()
+        .expect("a step log")
+        .iter()
+        .filter(|e| e.get("gmres_iterations").is_some())
+        .map(|e| (e["geometric"] == true, e["converged"] == true))
+        .collect();
+    (steps, tries)
+}
+
+/// The non-associated solve is a Newton step (the geometric term in its
+/// balance): on this exponential Table-2 bed its steps had cut the
+/// residual a few times each and the bed took 60 steps; now 30, one of
+/// them a polish at its round cap that left an open contact closed by
+/// 2e-14 m, which `verify` failed until the compatible increment held it.
+#[test]
+fn the_newton_step_ends_the_creep_of_an_exponential_bed() {
+    let b = stage1_bed_of(
+        1000,
+        17388166129998380965,
+        granpack::sizes::DistKind::Exponential,
+    );
+    let (steps, tries) = steps_and_tries(&b);
+    assert!(steps <= 40, "{steps} steps");
+    assert!(tries.contains(&(true, true)), "{tries:?}");
+}
+
+/// A Newton step that raised the residual (3.8e-5 to 8.2e-3, along a
+/// near-mechanism only the geometric term holds) is undone, and the bed
+/// converges in 16 steps, not 128.
+#[test]
+fn a_newton_step_that_raises_the_residual_is_undone() {
+    let b = stage1_bed_of(
+        1000,
+        3840741419012094145,
+        granpack::sizes::DistKind::Uniform,
+    );
+    let eq = solve(&b, SolverKind::Admm);
+    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
+    assert_verifies(&b, &eq);
+    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    assert!(steps.iter().any(|e| e.get("undone").is_some()));
+    assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 30);
+}
+
+/// Where GMRES gives up on the system with the geometric term, the same
+/// step tries it without: this bed's plain try converges there (42 steps;
+/// 67 when every try kept the term and failed).
+#[test]
+fn a_try_that_gmres_gives_up_on_is_retried_without_the_geometric_term() {
+    let b = stage1_bed_of(2000, 5, granpack::sizes::DistKind::Uniform);
+    let (steps, tries) = steps_and_tries(&b);
+    assert!(steps <= 50, "{steps} steps");
+    assert!(tries.contains(&(false, true)), "{tries:?}");
+}
+
 /// The default 2e4-disk bed cannot stand at mu = tan 30 deg: one light disk
 /// near the top (19935) falls and three move with it. Clarabel certifies
 /// that in 209 s (`--solver qp`, the same four disks, also with the wider

@@ -607,7 +607,12 @@ impl<'a> Solve<'a> {
                 )
             });
             match self.stiffness(&p).and_then(|stiff| {
-                if pol.compatible {
+                // A non-associated polish at its round cap can leave an
+                // open contact closed (measured: 2e-14 m on an exponential
+                // Table-2 bed, which `verify` then failed); the compatible
+                // increment holds it at touching.
+                if pol.compatible && !problem::closes_an_open_contact(&p, &pol.classes, &pol.delta)
+                {
                     return Ok(std::mem::take(&mut pol.delta));
                 }
                 problem::compatible_increment(&p, stiff, &pol.classes, &pol.f)
@@ -967,7 +972,11 @@ impl<'a> Solve<'a> {
             // seed 5: the try with the term ended at the restart cap where
             // the plain one converged, and every later try failed the same
             // way, 67 steps against 42).
-            let tries: &[bool] = if self.geometric { &[true, false] } else { &[false] };
+            let tries: &[bool] = if self.geometric {
+                &[true, false]
+            } else {
+                &[false]
+            };
             for &newton in tries {
                 let t0 = Instant::now();
                 let stiff = match self.stiffness(p) {

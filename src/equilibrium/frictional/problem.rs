@@ -516,6 +516,17 @@ pub(crate) fn compatible_increment(
     Ok(delta)
 }
 
+/// Whether increment `delta` closes a contact of class open (its trial
+/// normal force above round-off), which [`compatible_increment`] would hold
+/// at touching.
+pub(crate) fn closes_an_open_contact(p: &Problem, classes: &[Class], delta: &[f64]) -> bool {
+    let mut g = vec![0.0; 2 * p.n_contacts()];
+    p.op.apply_t(delta, &mut g);
+    (0..p.n_contacts()).any(|c| {
+        classes[c] == Class::Open && -(p.a[2 * c] + g[2 * c]) > 1e-12 * contact_scale(p, c)
+    })
+}
+
 /// Open contacts closed in turn by [`compatible_increment`], at most.
 const COMPATIBLE_ROUNDS: usize = 8;
 
