@@ -70,6 +70,16 @@ fn config() -> impl Strategy<Value = Config> {
     })
 }
 
+/// The bed of disks `pts` in a 10-wide box, every pair and wall linked,
+/// with its geometry and operator at the placed positions.
+fn network_at(pts: &[(f64, f64, f64)]) -> (Bed, Vec<Link>, network::Geometry, Operator) {
+    let bed = bed_at(pts, 10.0);
+    let links = all_links(pts.len());
+    let geom = network::geometry(&bed, &links, &vec![[0.0; 2]; pts.len()]);
+    let op = Operator::new(pts.len(), &links, &geom);
+    (bed, links, geom, op)
+}
+
 /// Rotates `v` by `a` radians.
 fn rot(v: [f64; 2], a: f64) -> [f64; 2] {
     let (s, c) = a.sin_cos();
@@ -112,12 +122,8 @@ proptest! {
     fn transposed_operator_is_the_derivative_of_overlaps_and_tangential_slips(
         (pts, _, dir) in config()
     ) {
-        let bed = bed_at(&pts, 10.0);
+        let (bed, links, geom, op) = network_at(&pts);
         let n = pts.len();
-        let links = all_links(n);
-        let zero = vec![[0.0; 2]; n];
-        let geom = network::geometry(&bed, &links, &zero);
-        let op = Operator::new(n, &links, &geom);
         // delta holds (u_x, u_y, R theta) per disk, in metres.
         let mut bt = vec![0.0; 2 * links.len()];
         op.apply_t(&dir, &mut bt);
@@ -162,12 +168,8 @@ proptest! {
     fn the_geometric_term_is_the_derivative_of_the_net_loads_of_fixed_forces(
         (pts, f, dir) in config()
     ) {
-        let bed = bed_at(&pts, 10.0);
+        let (bed, links, geom, op) = network_at(&pts);
         let n = pts.len();
-        let links = all_links(n);
-        let zero = vec![[0.0; 2]; n];
-        let geom = network::geometry(&bed, &links, &zero);
-        let op = Operator::new(n, &links, &geom);
         let distance: Vec<f64> = links
             .iter()
             .zip(&geom.overlap)
