@@ -405,7 +405,8 @@ struct Solve<'a> {
     warm_failed: bool,
     /// Whether the non-associated solve takes the geometric term (a Newton
     /// step on the nonlinear balance); off for the rest of the solve once
-    /// such a step raised the residual.
+    /// such a step raised the residual, or the plain system converged where
+    /// GMRES gave up on the one with the term.
     geometric: bool,
     /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
     weight: f64,
@@ -486,9 +487,11 @@ impl<'a> Solve<'a> {
         let mat = &bed.material;
         let geom = network::geometry(bed, &self.links, &self.u);
         let op = network::Operator::new(bed.disks.len(), &self.links, &geom);
-        // The geometric term about the last step's forces (the support-tree
-        // route keeps no forces between its rounds).
-        let geometric = if self.pure_forces {
+        // The geometric term about the last step's forces, where the
+        // non-associated solve is due (the support-tree route keeps no
+        // forces between its rounds).
+        let due = self.geometric && self.last_residual <= self.nonassociated_below;
+        let geometric = if self.pure_forces || !due {
             Vec::new()
         } else {
             let distance: Vec<f64> = (self.links.iter().zip(&geom.overlap))

@@ -491,7 +491,7 @@ pub(crate) struct NonAssociated<'a> {
     stiff: &'a mut Stiffness,
     op: &'a Operator,
     /// The geometric term, subtracted from the system (empty: none).
-    geometric: &'a [[f64; 4]],
+    geometric: &'a [[f64; 2]],
     classes: Vec<Class>,
     mu: f64,
     kappa: f64,
@@ -521,7 +521,7 @@ const GMRES_TOL: f64 = 1e-10;
 impl<'a> NonAssociated<'a> {
     /// The system of `op` (the one every later `factor_classes` is given),
     /// preconditioned on `stiff`'s storage.
-    pub fn new(stiff: &'a mut Stiffness, op: &'a Operator, geometric: &'a [[f64; 4]]) -> Self {
+    pub fn new(stiff: &'a mut Stiffness, op: &'a Operator, geometric: &'a [[f64; 2]]) -> Self {
         NonAssociated {
             stiff,
             op,

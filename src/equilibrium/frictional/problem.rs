@@ -24,12 +24,13 @@ pub(crate) struct Problem {
     pub mu: f64,
     /// `k_t / k_n`.
     pub kappa: f64,
-    /// Geometric term per contact, `[a_x, a_y, t_x, t_y]`: as the normal of
-    /// a pair turns with the relative translation `du = delta_j - delta_i`,
-    /// the load of the linearisation point's forces on disk `i` changes by
-    /// `-(t . du) a` (on `j` by the opposite), `a = (f_n t + f_t n) / d`
-    /// with `d` the centre distance; zero for walls (their normals stay).
-    pub geometric: Vec<[f64; 4]>,
+    /// Geometric term per contact, `a = (f_n t + f_t n) / d` (`d` the centre
+    /// distance, `t` the tangent): as the normal of a pair turns with the
+    /// relative translation `du = delta_j - delta_i`, the load of the
+    /// linearisation point's forces on disk `i` changes by `-(t . du) a`
+    /// (on `j` by the opposite); zero for walls (their normals stay). Empty
+    /// where no non-associated solve is due.
+    pub geometric: Vec<[f64; 2]>,
 }
 
 /// Projection of `(f_n, f_t)` onto the cone `|f_t| <= mu f_n` in the metric
@@ -103,14 +104,6 @@ impl Problem {
         worst_residual(&self.scale, r)
     }
 
-    /// `out += sign * G delta`, `G` the geometric term (see [`Problem::geometric`]).
-    pub fn add_geometric(&self, delta: &[f64], sign: f64, out: &mut [f64]) {
-        if self.geometric.is_empty() {
-            return;
-        }
-        add_geometric(&self.op, &self.geometric, delta, sign, out);
-    }
-
     /// Classes from the projection of the trial (sticking) forces at `g = B^T delta`.
     pub fn classify(&self, g: &[f64], classes: &mut [Class]) {
         for (c, class) in classes.iter_mut().enumerate() {
@@ -124,30 +117,25 @@ impl Problem {
 /// The geometric term of forces `f` on `op`'s contacts (see
 /// [`Problem::geometric`]), `distance` the centre distance of each pair
 /// in the units of the increment (walls: unused).
-pub(crate) fn geometric_term(op: &Operator, distance: &[f64], f: &[f64]) -> Vec<[f64; 4]> {
+pub(crate) fn geometric_term(op: &Operator, distance: &[f64], f: &[f64]) -> Vec<[f64; 2]> {
     (0..op.n_contacts())
         .map(|c| {
             if op.j[c] == super::network::WALL {
-                return [0.0; 4];
+                return [0.0; 2];
             }
             let n = op.normal[c];
-            let t = [-n[1], n[0]];
             let (fn_, ft) = (f[2 * c], f[2 * c + 1]);
             let d = distance[c];
-            [
-                (fn_ * t[0] + ft * n[0]) / d,
-                (fn_ * t[1] + ft * n[1]) / d,
-                t[0],
-                t[1],
-            ]
+            [(-fn_ * n[1] + ft * n[0]) / d, (fn_ * n[0] + ft * n[1]) / d]
         })
         .collect()
 }
 
-/// `out += sign * G delta` for the geometric term `geo` of `op`'s contacts.
+/// `out += sign * G delta` for the geometric term `geo` of `op`'s contacts
+/// (none if `geo` is empty).
 pub(crate) fn add_geometric(
     op: &Operator,
-    geo: &[[f64; 4]],
+    geo: &[[f64; 2]],
     delta: &[f64],
     sign: f64,
     out: &mut [f64],
@@ -158,7 +146,9 @@ pub(crate) fn add_geometric(
             continue;
         }
         let (i, j) = (3 * op.i[c], 3 * j);
-        let s = sign * (a[2] * (delta[j] - delta[i]) + a[3] * (delta[j + 1] - delta[i + 1]));
+        let n = op.normal[c];
+        // t . du, t = (-n_y, n_x).
+        let s = sign * (n[0] * (delta[j + 1] - delta[i + 1]) - n[1] * (delta[j] - delta[i]));
         out[i] -= s * a[0];
         out[i + 1] -= s * a[1];
         out[j] += s * a[0];
@@ -273,7 +263,7 @@ fn refine(
         p.forces(classes, g, f, associated);
         residual = p.balance_residual(f, r);
         if geometric {
-            p.add_geometric(delta, -1.0, r);
+            add_geometric(&p.op, &p.geometric, delta, -1.0, r);
             residual = worst_residual(&p.scale, r);
         }
     }
