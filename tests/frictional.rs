@@ -593,12 +593,13 @@ fn a_bed_that_cannot_stand_on_its_near_contacts_stands_on_neighbours_a_little_fa
 
 /// The default solver converges on `b` to the tolerance, and `verify`'s
 /// checks pass.
-fn converges_and_verifies(b: &Bed) {
+fn converges_and_verifies(b: &Bed) -> Equilibrium {
     let eq = solve(b, SolverKind::Admm);
     assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
     let res = residual(b, &eq);
     assert!(res <= 1e-9, "residual {res:e}");
     assert_verifies(b, &eq);
+    eq
 }
 
 /// A Table 2 bernoulli bed whose re-linearisation took only inexact steps
@@ -659,10 +660,7 @@ fn a_lognormal_bed_with_light_disks_wedged_at_the_friction_limit_converges() {
 /// and the non-associated tries (whether with the geometric term, whether
 /// converged) from the step log.
 fn steps_and_tries(b: &Bed) -> (u64, Vec<(bool, bool)>) {
-    let eq = solve(b, SolverKind::Admm);
-    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
-    assert!(residual(b, &eq) <= 1e-9);
-    assert_verifies(b, &eq);
+    let eq = converges_and_verifies(b);
     let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
     let tries = eq.diagnostics["steps"]
         .as_array()
@@ -701,9 +699,7 @@ fn a_newton_step_that_raises_the_residual_is_undone() {
         3840741419012094145,
         granpack::sizes::DistKind::Uniform,
     );
-    let eq = solve(&b, SolverKind::Admm);
-    assert_eq!(eq.status, Status::Converged, "{:#}", eq.diagnostics);
-    assert_verifies(&b, &eq);
+    let eq = converges_and_verifies(&b);
     let steps = eq.diagnostics["steps"].as_array().expect("a step log");
     assert!(steps.iter().any(|e| e.get("undone").is_some()));
     assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 30);

@@ -488,10 +488,8 @@ impl<'a> Solve<'a> {
         let geom = network::geometry(bed, &self.links, &self.u);
         let op = network::Operator::new(bed.disks.len(), &self.links, &geom);
         // The geometric term about the last step's forces, where the
-        // non-associated solve is due (the support-tree route keeps no
-        // forces between its rounds).
-        let due = self.geometric && self.last_residual <= self.nonassociated_below;
-        let geometric = if self.pure_forces || !due {
+        // non-associated solve is due.
+        let geometric = if !(self.geometric && self.nonassociated_due()) {
             Vec::new()
         } else {
             let distance: Vec<f64> = (self.links.iter().zip(&geom.overlap))
@@ -952,6 +950,13 @@ impl<'a> Solve<'a> {
         added
     }
 
+    /// Whether the next step tries the non-associated solve first: near
+    /// convergence, in the re-linearisation (the support-tree route keeps
+    /// no forces between its rounds).
+    fn nonassociated_due(&self) -> bool {
+        !self.pure_forces && self.last_residual <= self.nonassociated_below
+    }
+
     fn stiffness(&mut self, p: &Problem) -> std::result::Result<&mut Stiffness, String> {
         if self.stiff.is_none() {
             self.stiff = Some(Stiffness::new(&p.op)?);
@@ -969,7 +974,7 @@ impl<'a> Solve<'a> {
     fn step_warm(&mut self, p: &Problem) -> Option<std::result::Result<Polished, String>> {
         let classes = self.classes.clone()?;
         let tol = self.tol;
-        if !self.pure_forces && self.last_residual <= self.nonassociated_below {
+        if self.nonassociated_due() {
             // With the geometric term first; where GMRES gives up on that
             // system, again without it (measured on a uniform 2000-disk bed,
             // seed 5: the try with the term ended at the restart cap where
@@ -1006,7 +1011,7 @@ impl<'a> Solve<'a> {
                         entry["linear_residual"] = json!(pol.residual);
                         self.log.push(entry);
                         if pol.converged {
-                            if !newton && self.geometric {
+                            if !newton {
                                 self.geometric = false;
                             }
                             return Some(Ok(pol));

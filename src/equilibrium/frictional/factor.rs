@@ -499,12 +499,13 @@ pub(crate) struct NonAssociated<'a> {
     g: Vec<f64>,
     /// GMRES iterations done (for the log).
     pub iterations: usize,
-    /// Solves that ended at the restart cap short of their tolerance.
+    /// Solves that ended at the restart cap short of their tolerance, or
+    /// stopped short of it when their rate could not reach it.
     pub capped: usize,
 }
 
 /// Why a non-associated system stops after its first solve that ends at
-/// the restart cap: it then returns zero (the polish's refinement stops)
+/// the restart cap (or stops short of it, its rate too slow): it then returns zero (the polish's refinement stops)
 /// and refuses to factorise again (the polish fails). Measured: none of
 /// the tries that converged (3000 and 1e4 disks, 6 of 13) had such a
 /// solve, and on the 1e5 bed every try failed after 466-2800 GMRES

@@ -97,11 +97,16 @@ impl Problem {
     /// `r = b - B f` and the largest per-disk residual `|r_i| / scale_i`
     /// (force norm and torque, as `balance` measures them).
     pub fn balance_residual(&self, f: &[f64], r: &mut [f64]) -> f64 {
+        self.unbalanced_load(f, r);
+        worst_residual(&self.scale, r)
+    }
+
+    /// `r = b - B f`.
+    fn unbalanced_load(&self, f: &[f64], r: &mut [f64]) {
         self.op.apply(f, r);
         for (rk, bk) in r.iter_mut().zip(&self.b) {
             *rk = bk - *rk;
         }
-        worst_residual(&self.scale, r)
     }
 
     /// Classes from the projection of the trial (sticking) forces at `g = B^T delta`.
@@ -261,11 +266,11 @@ fn refine(
         }
         p.op.apply_t(delta, g);
         p.forces(classes, g, f, associated);
-        residual = p.balance_residual(f, r);
+        p.unbalanced_load(f, r);
         if geometric {
             add_geometric(&p.op, &p.geometric, delta, -1.0, r);
-            residual = worst_residual(&p.scale, r);
         }
+        residual = worst_residual(&p.scale, r);
     }
     residual
 }
@@ -491,10 +496,7 @@ pub(crate) fn compatible_increment(
         for c in 0..nc {
             // Open contacts carry no force: one that the increment closes
             // (trial normal force above round-off) is held at touching.
-            if classes[c] == Class::Open
-                && blocks[c][0] == 0.0
-                && -(p.a[2 * c] + g[2 * c]) > 1e-12 * contact_scale(p, c)
-            {
+            if classes[c] == Class::Open && blocks[c][0] == 0.0 && closes(p, c, &g) {
                 blocks[c] = [1.0, 0.0, 0.0];
                 closed = true;
             }
@@ -512,9 +514,13 @@ pub(crate) fn compatible_increment(
 pub(crate) fn closes_an_open_contact(p: &Problem, classes: &[Class], delta: &[f64]) -> bool {
     let mut g = vec![0.0; 2 * p.n_contacts()];
     p.op.apply_t(delta, &mut g);
-    (0..p.n_contacts()).any(|c| {
-        classes[c] == Class::Open && -(p.a[2 * c] + g[2 * c]) > 1e-12 * contact_scale(p, c)
-    })
+    (0..p.n_contacts()).any(|c| classes[c] == Class::Open && closes(p, c, &g))
+}
+
+/// Whether contact `c` is closed at `g = B^T delta`: its trial normal force
+/// is above round-off.
+fn closes(p: &Problem, c: usize, g: &[f64]) -> bool {
+    -(p.a[2 * c] + g[2 * c]) > 1e-12 * contact_scale(p, c)
 }
 
 /// Open contacts closed in turn by [`compatible_increment`], at most.
