@@ -1,6 +1,6 @@
 //! The command line: exit codes, one-line errors, no lost work, determinism.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 /// Runs granpack in `dir`; a run that takes longer than two minutes is
@@ -44,11 +44,11 @@ fn granpack(dir: &Path, args: &[&str]) -> Output {
     }
 }
 
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("granpack-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "common/scratch.rs"]
+mod scratch;
+
+fn tempdir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new("cli", name)
 }
 
 #[test]
@@ -784,7 +784,7 @@ fn extreme_stiffness_and_friction_give_a_valid_bed_or_a_clear_status() {
 }
 
 /// A fresh directory holding the stage-1 packing `p.json` of `n` disks.
-fn packing_dir(name: &str, n: usize) -> PathBuf {
+fn packing_dir(name: &str, n: usize) -> scratch::Scratch {
     let dir = tempdir(name);
     let n = n.to_string();
     let o = granpack(

@@ -21,11 +21,11 @@ use granpack::{Bed, Contact, Container, Disk, Material, Model, Support, Wall, Wa
 
 // ---------------------------------------------------------------- helpers
 
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("granpack-exports-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "common/scratch.rs"]
+mod scratch;
+
+fn tempdir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new("exports", name)
 }
 
 fn render(f: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>) -> String {
@@ -771,7 +771,6 @@ fn run_lammps(lmp: &Path, bed: &Bed, name: &str, steps: u64) -> Run {
         }
     }
     assert!(!rows.is_empty(), "no thermo output:\n{stdout}");
-    let _ = std::fs::remove_dir_all(&dir);
     Run { stdout, rows }
 }
 
@@ -996,7 +995,6 @@ fn lammps_forces_match_granpack_atom_by_atom() {
             worst <= 1e-6,
             "max |F_lammps - F_granpack| / m g = {worst:e}"
         );
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 

@@ -7,11 +7,11 @@ use std::process::Command;
 
 use granpack::paper;
 
-fn tempdir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("granpack-paper-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+#[path = "common/scratch.rs"]
+mod scratch;
+
+fn tempdir(name: &str) -> scratch::Scratch {
+    scratch::Scratch::new("paper", name)
 }
 
 /// Rows of a CSV file as maps from the header's names.
@@ -430,7 +430,7 @@ fn full_scaling_sweep_is_capped_per_size() {
 fn full_figure5_runs_every_model() {
     let dir = tempdir("fig5");
     std::fs::create_dir_all(dir.join("figures")).unwrap();
-    let ts = paper::TablesSettings::full(dir.clone());
+    let ts = paper::TablesSettings::full(dir.to_path_buf());
     let t0 = std::time::Instant::now();
     let f = paper::figure5(&ts).unwrap();
     let mut md = Vec::new();
