@@ -387,12 +387,26 @@ fn converges_by_re_linearisation(n: usize, seed: u64) -> Equilibrium {
     eq
 }
 
-/// Its last step's forces stand at the positions they were solved at,
-/// balanced there to the solve's accuracy (measured 2.1e-12, 5.7e-13 before
-/// the geometric term; after that step's move, as before session 17, 8.5e-11).
+/// Measured 2.6e-11 (8.5e-11 before session 17).
 #[test]
 fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
     let eq = converges_by_re_linearisation_without_admm(3000, GenerateSettings::default().seed);
+    let r = eq.diagnostics["residual"].as_f64().expect("a residual");
+    assert!(r <= 1e-10, "residual {r:e}");
+}
+
+/// Its last step's forces stand at the positions they were solved at,
+/// balanced there to the solve's accuracy (measured 4.5e-13): the solve ends
+/// there instead of moving by that step's increment. (The normal Table-2
+/// bed of run 0.)
+#[test]
+fn a_bed_whose_last_step_stands_unmoved_ends_there() {
+    let b = stage1_bed_of(
+        1000,
+        16490336266968443936,
+        granpack::sizes::DistKind::Normal,
+    );
+    let eq = converges_and_verifies(&b);
     let steps = eq.diagnostics["steps"].as_array().expect("a step log");
     let last = steps.last().expect("a step");
     assert_eq!(last["unmoved"], true, "{last:#}");
@@ -674,9 +688,10 @@ fn steps_and_tries(b: &Bed) -> (u64, Vec<(bool, bool)>) {
 
 /// The non-associated solve is a Newton step (the geometric term in its
 /// balance): on this exponential Table-2 bed its steps had cut the
-/// residual a few times each and the bed took 60 steps; now 30, one of
-/// them a polish at its round cap that left an open contact closed by
-/// 2e-14 m, which `verify` failed until the compatible increment held it.
+/// residual a few times each and the bed took 60 steps; now 16 (30 with
+/// session 20's threefold back-off, when one of them was a polish at its
+/// round cap that left an open contact closed by 2e-14 m, which `verify`
+/// failed until the compatible increment held it).
 #[test]
 fn the_newton_step_ends_the_creep_of_an_exponential_bed() {
     let b = stage1_bed_of(
@@ -705,15 +720,33 @@ fn a_newton_step_that_raises_the_residual_is_undone() {
     assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 30);
 }
 
-/// Where GMRES gives up on the system with the geometric term, the same
-/// step tries it without: this bed's plain try converges there (42 steps;
-/// 67 when every try kept the term and failed).
+/// On this bed GMRES gives up on a Newton step's system (its restart
+/// cap), and a Newton step converges once the residual has fallen tenfold:
+/// 49 steps. Backing off threefold, every later try failed the same way (67
+/// steps; session 20's retry of such a try without the geometric term made
+/// that 42).
 #[test]
-fn a_try_that_gmres_gives_up_on_is_retried_without_the_geometric_term() {
+fn a_newton_step_that_gmres_gives_up_on_is_tried_again_after_a_tenfold_fall() {
     let b = stage1_bed_of(2000, 5, granpack::sizes::DistKind::Uniform);
-    let (steps, tries) = steps_and_tries(&b);
-    assert!(steps <= 50, "{steps} steps");
-    assert!(tries.contains(&(false, true)), "{tries:?}");
+    let eq = converges_and_verifies(&b);
+    let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
+    assert!(steps <= 55, "{steps} steps");
+    let tries: Vec<_> = eq.diagnostics["steps"]
+        .as_array()
+        .expect("a step log")
+        .iter()
+        .filter(|e| e.get("gmres_iterations").is_some())
+        .collect();
+    let gave_up = tries
+        .iter()
+        .position(|e| e.get("nonassociated_failure").is_some())
+        .expect("a try GMRES gave up on");
+    assert!(
+        tries[gave_up + 1..]
+            .iter()
+            .any(|e| e["geometric"] == true && e["converged"] == true),
+        "{tries:#?}"
+    );
 }
 
 /// The default 2e4-disk bed cannot stand at mu = tan 30 deg: one light disk

@@ -149,7 +149,7 @@ const WIDE_NEAR_GAP: f64 = 2e-2;
 const NONASSOCIATED_BELOW: f64 = 1e-4;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next.
-const NONASSOCIATED_RETRY: f64 = 0.3;
+const NONASSOCIATED_RETRY: f64 = 0.1;
 /// Largest [`force_overlap_mismatch`] accepted as converged (a share of
 /// verify's tolerance, which allows 1). Not lower: round-off of the
 /// positions alone gave ~0.1 on a 1e4-disk bed (measured 0.095, with the
@@ -975,61 +975,48 @@ impl<'a> Solve<'a> {
         let classes = self.classes.clone()?;
         let tol = self.tol;
         if self.nonassociated_due() {
-            // With the geometric term first; where GMRES gives up on that
-            // system, again without it (measured on a uniform 2000-disk bed,
-            // seed 5: the try with the term ended at the restart cap where
-            // the plain one converged, and every later try failed the same
-            // way, 67 steps against 42).
-            let tries: &[bool] = if self.geometric {
-                &[true, false]
-            } else {
-                &[false]
+            let t0 = Instant::now();
+            let newton = self.geometric;
+            let stiff = match self.stiffness(p) {
+                Ok(s) => s,
+                Err(e) => return Some(Err(e)),
             };
-            for &newton in tries {
-                let t0 = Instant::now();
-                let stiff = match self.stiffness(p) {
-                    Ok(s) => s,
-                    Err(e) => return Some(Err(e)),
-                };
-                let geometric = if newton { &p.geometric[..] } else { &[] };
-                let mut na = NonAssociated::new(stiff, &p.op, geometric);
-                let na_opts = PolishOptions {
-                    geometric: newton,
-                    ..opts(3, 1e-3 * tol, false)
-                };
-                let polished = problem::polish(p, &mut na, classes.clone(), na_opts);
-                let mut entry = json!({
-                    "gmres_iterations": na.iterations,
-                    "geometric": newton,
-                    "s": t0.elapsed().as_secs_f64(),
-                });
-                match polished {
-                    Ok(pol) => {
-                        self.iterations += pol.rounds;
-                        entry["nonassociated_rounds"] = json!(pol.rounds);
-                        entry["converged"] = json!(pol.converged);
-                        entry["linear_residual"] = json!(pol.residual);
-                        self.log.push(entry);
-                        if pol.converged {
-                            if !newton {
-                                self.geometric = false;
-                            }
-                            return Some(Ok(pol));
-                        }
-                        break;
+            let geometric = if newton { &p.geometric[..] } else { &[] };
+            let mut na = NonAssociated::new(stiff, &p.op, geometric);
+            let na_opts = PolishOptions {
+                geometric: newton,
+                ..opts(3, 1e-3 * tol, false)
+            };
+            let polished = problem::polish(p, &mut na, classes.clone(), na_opts);
+            let mut entry = json!({
+                "gmres_iterations": na.iterations,
+                "geometric": newton,
+                "s": t0.elapsed().as_secs_f64(),
+            });
+            match polished {
+                Ok(pol) => {
+                    self.iterations += pol.rounds;
+                    entry["nonassociated_rounds"] = json!(pol.rounds);
+                    entry["converged"] = json!(pol.converged);
+                    entry["linear_residual"] = json!(pol.residual);
+                    self.log.push(entry);
+                    if pol.converged {
+                        return Some(Ok(pol));
                     }
-                    // GMRES gave up: the try failed, the step goes on.
-                    Err(e) if na.capped > 0 => {
-                        entry["converged"] = json!(false);
-                        entry["nonassociated_failure"] = json!(e);
-                        self.log.push(entry);
-                    }
-                    Err(e) => return Some(Err(e)),
                 }
+                // GMRES gave up: the try failed, the step goes on. (Trying
+                // the system again without the geometric term, as session
+                // 20 did, gave the same steps on 43 of the 44 survey beds
+                // where it ran, one fewer on the other, and 37 % more GMRES
+                // iterations, once the back-off below was 0.1.)
+                Err(e) if na.capped > 0 => {
+                    entry["converged"] = json!(false);
+                    entry["nonassociated_failure"] = json!(e);
+                    self.log.push(entry);
+                }
+                Err(e) => return Some(Err(e)),
             }
-            // Not again until the residual has fallen a few times (measured
-            // at 1e4 disks: it failed on every other step between 1e-4 and
-            // 1e-6, 1.1 s each).
+            // Not again until the residual has fallen tenfold.
             self.nonassociated_below = NONASSOCIATED_RETRY * self.last_residual;
         }
         let t1 = Instant::now();
