@@ -211,6 +211,15 @@ const ANDERSON_STALL: usize = 20;
 /// Rounds of the polish warm-started from the previous step's classes
 /// (measured at 1e4 disks: 2-6 when it settles; the rest ran to any cap).
 const WARM_ROUNDS: usize = 6;
+/// Residual above which a warm polish is not tried again after a failure:
+/// the interior point finds the classes instead. Measured on 160 survey
+/// beds and the 1e4 bed: none of the 437 that followed a failure above 1e-2
+/// settled, 26 of 312 between 1e-3 and 1e-2 (three rounds each, against the
+/// ~15 factorisations of an interior point and its polish). Over the 160
+/// beds: the same statuses, steps and GMRES iterations, and 3.6 % fewer
+/// factorisations (from 1e-3, 4.7 %, but one bed took 58 steps instead of
+/// 49: an interior point's increment is not the polish's).
+const WARM_RETRY_BELOW: f64 = 1e-2;
 /// Largest balance residual of a settled polish, relative to the
 /// tolerance, taken as the solve's round-off floor rather than as a class
 /// set that cannot carry the load ([`Solve::at_round_off_floor`]).
@@ -1018,6 +1027,11 @@ impl<'a> Solve<'a> {
             }
             // Not again until the residual has fallen tenfold.
             self.nonassociated_below = NONASSOCIATED_RETRY * self.last_residual;
+        }
+        // After a failure, far from convergence the next polish does not
+        // settle either: the interior point finds the classes.
+        if self.warm_failed && self.last_residual > WARM_RETRY_BELOW {
+            return None;
         }
         let t1 = Instant::now();
         // After a failure, only the quick settles are worth waiting for
