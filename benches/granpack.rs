@@ -33,12 +33,14 @@ fn stage2_bench(c: &mut Criterion) {
     g.sample_size(10);
     // Each model with its solvers at the sizes that finish within a bench's
     // budget here (the README's tables give the larger ones, timed once:
-    // frictional 3e3 takes ~3-4 s and 1e4 ~18 s, contact/newton 1e3 4.8 s,
+    // frictional 1e4 takes ~11 s, contact/newton 1e3 4.8 s,
     // rigid 1e3 4.4 s). Measured in session 18 with `generate --n 100`:
     // contact/qp 0.15 s, contact/lbfgs 0.09 s, rigid 0.06 s; bonded/lbfgs
     // ends at its 200 000-iteration cap after 8.7 s, so it is left out.
     let cases = [
         (Model::Frictional, SolverKind::Admm, 1_000usize),
+        // The smallest default bed that takes the re-linearisation (~2.6 s).
+        (Model::Frictional, SolverKind::Admm, 3_000),
         (Model::Frictional, SolverKind::Qp, 1_000),
         (Model::Contact, SolverKind::Newton, 100),
         (Model::Contact, SolverKind::Lbfgs, 100),
