@@ -148,7 +148,10 @@ const WIDE_NEAR_GAP: f64 = 2e-2;
 /// before the Anderson mixing cut those to 32 and 74-82.
 const NONASSOCIATED_BELOW: f64 = 1e-4;
 /// After a failed non-associated try, the factor by which the residual must
-/// fall before the next.
+/// fall before the next. Measured against 0.3 (with session 20's retry of a
+/// try GMRES gave up on) over 160 survey beds: the same statuses, 1902
+/// steps against 1874 on the 77 beds that changed, and 76 157 GMRES
+/// iterations against 140 451; at 1e4 disks the same 24 steps.
 const NONASSOCIATED_RETRY: f64 = 0.1;
 /// Largest [`force_overlap_mismatch`] accepted as converged (a share of
 /// verify's tolerance, which allows 1). Not lower: round-off of the
