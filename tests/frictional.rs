@@ -428,7 +428,7 @@ fn the_2000_disk_bed_where_the_mixing_stalled_converges() {
     assert!(steps < 100, "{steps} steps: {:#}", eq.diagnostics);
 }
 
-/// About a minute in release on this 2-core machine.
+/// About 11 s of stage 2 in release on this 2-core machine (session 21).
 #[test]
 fn a_10000_disk_bed_converges_by_re_linearisation_without_admm() {
     converges_by_re_linearisation_without_admm(10_000, GenerateSettings::default().seed);
