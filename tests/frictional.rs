@@ -364,7 +364,7 @@ fn admm_and_clarabel_agree_on_a_3000_disk_bed_through_the_re_linearisation() {
 /// the solve did not finish before).
 fn converges_by_re_linearisation_without_admm(n: usize, seed: u64) -> Equilibrium {
     let eq = converges_by_re_linearisation(n, seed);
-    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    let steps = step_log(&eq);
     assert!(
         steps.iter().all(|e| e.get("admm_iterations").is_none()),
         "{:#}",
@@ -407,7 +407,7 @@ fn a_bed_whose_last_step_stands_unmoved_ends_there() {
         granpack::sizes::DistKind::Normal,
     );
     let eq = converges_and_verifies(&b);
-    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    let steps = step_log(&eq);
     let last = steps.last().expect("a step");
     assert_eq!(last["unmoved"], true, "{last:#}");
     let r = eq.diagnostics["residual"].as_f64().expect("a residual");
@@ -676,14 +676,24 @@ fn a_lognormal_bed_with_light_disks_wedged_at_the_friction_limit_converges() {
 fn steps_and_tries(b: &Bed) -> (u64, Vec<(bool, bool)>) {
     let eq = converges_and_verifies(b);
     let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
-    let tries = eq.diagnostics["steps"]
-        .as_array()
-        .expect("a step log")
+    let tries = nonassociated_tries(&eq)
         .iter()
-        .filter(|e| e.get("gmres_iterations").is_some())
         .map(|e| (e["geometric"] == true, e["converged"] == true))
         .collect();
     (steps, tries)
+}
+
+/// The solve's step log.
+fn step_log(eq: &Equilibrium) -> &[serde_json::Value] {
+    eq.diagnostics["steps"].as_array().expect("a step log")
+}
+
+/// The step log's non-associated tries.
+fn nonassociated_tries(eq: &Equilibrium) -> Vec<&serde_json::Value> {
+    step_log(eq)
+        .iter()
+        .filter(|e| e.get("gmres_iterations").is_some())
+        .collect()
 }
 
 /// The non-associated solve is a Newton step (the geometric term in its
@@ -715,7 +725,7 @@ fn a_newton_step_that_raises_the_residual_is_undone() {
         granpack::sizes::DistKind::Uniform,
     );
     let eq = converges_and_verifies(&b);
-    let steps = eq.diagnostics["steps"].as_array().expect("a step log");
+    let steps = step_log(&eq);
     assert!(steps.iter().any(|e| e.get("undone").is_some()));
     assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 30);
 }
@@ -731,12 +741,7 @@ fn a_newton_step_that_gmres_gives_up_on_is_tried_again_after_a_tenfold_fall() {
     let eq = converges_and_verifies(&b);
     let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
     assert!(steps <= 55, "{steps} steps");
-    let tries: Vec<_> = eq.diagnostics["steps"]
-        .as_array()
-        .expect("a step log")
-        .iter()
-        .filter(|e| e.get("gmres_iterations").is_some())
-        .collect();
+    let tries = nonassociated_tries(&eq);
     let gave_up = tries
         .iter()
         .position(|e| e.get("nonassociated_failure").is_some())

@@ -417,8 +417,7 @@ struct Solve<'a> {
     warm_failed: bool,
     /// Whether the non-associated solve takes the geometric term (a Newton
     /// step on the nonlinear balance); off for the rest of the solve once
-    /// such a step raised the residual, or the plain system converged where
-    /// GMRES gave up on the one with the term.
+    /// such a step raised the residual.
     geometric: bool,
     /// Mean weight `W` (N) and length scale `L = W / k_n` (m).
     weight: f64,
@@ -504,13 +503,9 @@ impl<'a> Solve<'a> {
         let geometric = if !(self.geometric && self.nonassociated_due()) {
             Vec::new()
         } else {
-            let distance: Vec<f64> = (self.links.iter().zip(&geom.overlap))
-                .map(|(l, ov)| match l.other {
-                    network::Other::Disk(j) => {
-                        (bed.disks[l.i].r + bed.disks[j].r - ov) / self.length
-                    }
-                    network::Other::Wall(_) => 0.0,
-                })
+            let distance: Vec<f64> = network::centre_distances(bed, &self.links, &geom)
+                .into_iter()
+                .map(|d| d / self.length)
                 .collect();
             let f: Vec<f64> = self
                 .force
@@ -993,8 +988,8 @@ impl<'a> Solve<'a> {
                 Ok(s) => s,
                 Err(e) => return Some(Err(e)),
             };
-            let geometric = if newton { &p.geometric[..] } else { &[] };
-            let mut na = NonAssociated::new(stiff, &p.op, geometric);
+            // `p.geometric` is built only where `self.geometric` holds.
+            let mut na = NonAssociated::new(stiff, &p.op, &p.geometric);
             let na_opts = PolishOptions {
                 geometric: newton,
                 ..opts(3, 1e-3 * tol, false)

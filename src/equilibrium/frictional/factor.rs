@@ -505,8 +505,9 @@ pub(crate) struct NonAssociated<'a> {
 }
 
 /// Why a non-associated system stops after its first solve that ends at
-/// the restart cap (or stops short of it, its rate too slow): it then returns zero (the polish's refinement stops)
-/// and refuses to factorise again (the polish fails). Measured: none of
+/// the restart cap (or stops short of it, its rate too slow): it then
+/// returns zero (the polish's refinement stops) and refuses to factorise
+/// again (the polish fails). Measured: none of
 /// the tries that converged (3000 and 1e4 disks, 6 of 13) had such a
 /// solve, and on the 1e5 bed every try failed after 466-2800 GMRES
 /// iterations.

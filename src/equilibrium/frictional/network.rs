@@ -176,6 +176,19 @@ pub(crate) fn geometry(bed: &Bed, links: &[Link], u: &[[f64; 2]]) -> Geometry {
     Geometry { normal, overlap }
 }
 
+/// Centre distance (m) of each disk pair at `geom`, `R_i + R_j - overlap`
+/// (walls: 0, unused).
+pub(crate) fn centre_distances(bed: &Bed, links: &[Link], geom: &Geometry) -> Vec<f64> {
+    links
+        .iter()
+        .zip(&geom.overlap)
+        .map(|(l, ov)| match l.other {
+            Other::Disk(j) => bed.disks[l.i].r + bed.disks[j].r - ov,
+            Other::Wall(_) => 0.0,
+        })
+        .collect()
+}
+
 /// The balance operator at one configuration: `B f` is the net contact load
 /// on every disk (rows `Fx, Fy, T / R` per disk), `B^T delta` the change of
 /// `-overlap` and the tangential slip per contact.

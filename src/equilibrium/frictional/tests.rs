@@ -170,14 +170,7 @@ proptest! {
     ) {
         let (bed, links, geom, op) = network_at(&pts);
         let n = pts.len();
-        let distance: Vec<f64> = links
-            .iter()
-            .zip(&geom.overlap)
-            .map(|(l, ov)| match l.other {
-                Other::Disk(j) => bed.disks[l.i].r + bed.disks[j].r - ov,
-                Other::Wall(_) => 0.0,
-            })
-            .collect();
+        let distance = network::centre_distances(&bed, &links, &geom);
         // Coincident centres have no normal.
         prop_assume!(links.iter().zip(&distance).all(|(l, d)| matches!(l.other, Other::Wall(_)) || *d > 1e-2));
         let geo = super::problem::geometric_term(&op, &distance, &f);
