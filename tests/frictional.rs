@@ -396,16 +396,12 @@ fn a_3000_disk_bed_converges_by_re_linearisation_without_admm() {
 }
 
 /// Its last step's forces stand at the positions they were solved at,
-/// balanced there to the solve's accuracy (measured 4.5e-13): the solve ends
-/// there instead of moving by that step's increment. (The normal Table-2
-/// bed of run 0.)
+/// balanced there to the solve's accuracy (measured 2.3e-13, 13 steps): the
+/// solve ends there instead of moving by that step's increment. (A normal
+/// Table-2 bed.)
 #[test]
 fn a_bed_whose_last_step_stands_unmoved_ends_there() {
-    let b = stage1_bed_of(
-        1000,
-        16490336266968443936,
-        granpack::sizes::DistKind::Normal,
-    );
+    let b = stage1_bed_of(1000, 7532132519142351463, granpack::sizes::DistKind::Normal);
     let eq = converges_and_verifies(&b);
     let steps = step_log(&eq);
     let last = steps.last().expect("a step");
@@ -714,33 +710,36 @@ fn the_newton_step_ends_the_creep_of_an_exponential_bed() {
     assert!(tries.contains(&(true, true)), "{tries:?}");
 }
 
-/// A Newton step that raised the residual (3.8e-5 to 8.2e-3, along a
-/// near-mechanism only the geometric term holds) is undone, and the bed
-/// converges in 16 steps, not 128.
+/// A Newton step that raised the residual (4.6e-7 to 4.9e-7) is undone,
+/// and the later tries go without the geometric term: the bed converges in
+/// 32 steps. Without the undo every later try was a Newton step and it took
+/// 54. (A uniform 1000-disk Table-2 bed, where the first such step went
+/// from 3.8e-5 to 8.2e-3, had this case until session 22: 16 steps, 128
+/// without the undo.)
 #[test]
 fn a_newton_step_that_raises_the_residual_is_undone() {
-    let b = stage1_bed_of(
-        1000,
-        3840741419012094145,
-        granpack::sizes::DistKind::Uniform,
-    );
+    let b = stage1_bed_of(2000, 6, granpack::sizes::DistKind::Uniform);
     let eq = converges_and_verifies(&b);
     let steps = step_log(&eq);
     assert!(steps.iter().any(|e| e.get("undone").is_some()));
-    assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 30);
+    assert!(eq.diagnostics["outer_iterations"].as_u64().expect("steps") <= 40);
 }
 
-/// On this bed GMRES gives up on a Newton step's system (its restart
-/// cap), and a Newton step converges once the residual has fallen tenfold:
-/// 49 steps. Backing off threefold, every later try failed the same way (67
-/// steps; session 20's retry of such a try without the geometric term made
-/// that 42).
+/// On this exponential Table-2 bed GMRES gives up on the first Newton
+/// step's system (its restart cap, at residual 2.2e-6); the next try waits
+/// for a tenfold fall and fails on its classes, the third converges: 22
+/// steps. (Until session 22 the case was `--dist uniform --n 2000 --seed
+/// 5`: 49 steps, 67 backing off threefold.)
 #[test]
 fn a_newton_step_that_gmres_gives_up_on_is_tried_again_after_a_tenfold_fall() {
-    let b = stage1_bed_of(2000, 5, granpack::sizes::DistKind::Uniform);
+    let b = stage1_bed_of(
+        1000,
+        3840741419012094145,
+        granpack::sizes::DistKind::Exponential,
+    );
     let eq = converges_and_verifies(&b);
     let steps = eq.diagnostics["outer_iterations"].as_u64().expect("steps");
-    assert!(steps <= 55, "{steps} steps");
+    assert!(steps <= 30, "{steps} steps");
     let tries = nonassociated_tries(&eq);
     let gave_up = tries
         .iter()

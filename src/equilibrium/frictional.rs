@@ -145,8 +145,12 @@ const WIDE_NEAR_GAP: f64 = 2e-2;
 /// it rarely holds). Measured: from 1e-4 rather than 1e-6 a 3000-disk bed
 /// took 36 steps instead of 64, a 1e4-disk bed 107 instead of 167; with the
 /// back-off of [`NONASSOCIATED_RETRY`] they took more (59, 117) cheaper ones,
-/// before the Anderson mixing cut those to 32 and 74-82.
-const NONASSOCIATED_BELOW: f64 = 1e-4;
+/// before the Anderson mixing cut those to 32 and 74-82. From 1e-5 rather
+/// than 1e-4 (session 22), over 160 survey beds: the same statuses, 60 706
+/// GMRES iterations against 83 387 (the tries between the two converged 6
+/// times in 87) and 2090 steps against 2074; the default 3000-disk bed in
+/// 2.44-2.48 s against 2.69-2.85 s.
+const NONASSOCIATED_BELOW: f64 = 1e-5;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next. Measured against 0.3 (with session 20's retry of a
 /// try GMRES gave up on) over 160 survey beds: the same statuses, 1902
