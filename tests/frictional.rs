@@ -628,6 +628,36 @@ fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
     converges_and_verifies(&bernoulli_stage1_bed(3840741419012094145));
 }
 
+/// With Clarabel as the solver (`--solver qp`, the reference), far from
+/// the final geometry a step whose polish does not settle from Clarabel's
+/// classes is taken inexact, as the interior point's is by default. On the
+/// first of these bernoulli Table-2 beds the route ended in
+/// `numerical-failure` at the first such polish. The second cannot stand on
+/// its stage-1 contacts and near pairs (certified); its retry with the wider
+/// near pairs failed the same way, so the route reported `infeasible` where
+/// the default one converges. Both converge now (14 and 35 steps).
+#[test]
+fn the_clarabel_route_takes_an_inexact_step_where_its_polish_does_not_settle() {
+    for seed in [15040563541741120241, 128728123335686875] {
+        let b = bernoulli_stage1_bed(seed);
+        let eq = solve(&b, SolverKind::Qp);
+        assert_eq!(
+            eq.status,
+            Status::Converged,
+            "seed {seed}: {:#}",
+            eq.diagnostics
+        );
+        let res = residual(&b, &eq);
+        assert!(res <= 1e-9, "seed {seed}: residual {res:e}");
+        assert_verifies(&b, &eq);
+        let inexact = step_log(&eq)
+            .iter()
+            .filter(|e| e.get("clarabel_linear_residual").is_some())
+            .count();
+        assert!(inexact > 0, "seed {seed}: no inexact Clarabel step");
+    }
+}
+
 /// Table 2's bernoulli run 19: rows of light disks on the floor beside
 /// heavy ones, each light disk free to roll. The polish used to close an
 /// open contact between two of them as a sticking one, which locks their

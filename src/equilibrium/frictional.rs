@@ -1083,10 +1083,10 @@ impl<'a> Solve<'a> {
         let t_qp = t0.elapsed().as_secs_f64();
         match out {
             qp::QpOutcome::Solved {
+                f,
                 delta,
                 iterations,
                 status,
-                ..
             } => {
                 self.iterations += iterations as usize;
                 let mut g = vec![0.0; 2 * p.n_contacts()];
@@ -1095,10 +1095,9 @@ impl<'a> Solve<'a> {
                 p.classify(&g, &mut classes);
                 let t1 = Instant::now();
                 let tol = self.tol;
-                let pol = match self
-                    .stiffness(p)
-                    .and_then(|s| problem::polish(p, s, classes, opts(30, 1e-3 * tol, true)))
-                {
+                let pol = match self.stiffness(p).and_then(|s| {
+                    problem::polish(p, s, classes.clone(), opts(30, 1e-3 * tol, true))
+                }) {
                     Ok(pol) => pol,
                     Err(e) => return Step::Failed(Status::NumericalFailure, e),
                 };
@@ -1112,6 +1111,27 @@ impl<'a> Solve<'a> {
                     "linear_residual": pol.residual,
                 }));
                 if !pol.converged && !self.at_round_off_floor(&pol) {
+                    // With Clarabel as the solver, far from the final
+                    // geometry its forces make an inexact step, as the
+                    // interior point's do in the default route: on the
+                    // default 1e4-disk bed the polish from Clarabel's
+                    // classes of the first step did not settle in 30
+                    // rounds, and the solve ended there. (Where `admm`
+                    // calls Clarabel, the step goes on to ADMM instead;
+                    // the support tree declines.)
+                    if self.solver == SolverKind::Qp
+                        && !self.pure_forces
+                        && self.last_residual > INEXACT_ABOVE
+                    {
+                        let mut inexact = Polished::unpolished(f, classes, p.mu, 0.0);
+                        let mut r = vec![0.0; 3 * p.op.n_disks];
+                        inexact.residual = p.balance_residual(&inexact.f, &mut r);
+                        self.log.push(json!({
+                            "inexact_step": true,
+                            "clarabel_linear_residual": inexact.residual,
+                        }));
+                        return Step::Solved(inexact);
+                    }
                     return Step::Failed(
                         Status::NumericalFailure,
                         "the polish found no consistent active set from Clarabel's".into(),
@@ -1267,25 +1287,13 @@ impl<'a> Solve<'a> {
             // with the compatible increment such a step can end the solve,
             // and the forces listed must be admissible. Only the ADMM start
             // below needs the raw forces kept.
-            let mut f = if far {
+            let f = if far {
                 std::mem::take(&mut sol.f)
             } else {
                 sol.f.clone()
             };
-            for fc in f.chunks_mut(2) {
-                fc[0] = fc[0].max(0.0);
-                fc[1] = fc[1].clamp(-p.mu * fc[0], p.mu * fc[0]);
-            }
-            let inexact = Polished {
-                f,
-                delta: std::mem::take(&mut sol.delta),
-                classes: std::mem::take(&mut sol.classes),
-                rounds: 0,
-                converged: true,
-                settled: true,
-                residual: sol.merit,
-                compatible: false,
-            };
+            let inexact =
+                Polished::unpolished(f, std::mem::take(&mut sol.classes), p.mu, sol.merit);
             if far {
                 // Far from the final geometry a step need not be exact: the
                 // next re-linearisation corrects it, and the last steps are

@@ -59,10 +59,6 @@ pub(crate) struct IpmSolution {
     pub iterations: usize,
     /// Whether the residuals and the gap reached the tolerance.
     pub converged: bool,
-    /// Scaled displacement increment of the best iterate (`-y`: the
-    /// polish's sign), for a re-linearisation step that does not need the
-    /// polish's exactness.
-    pub delta: Vec<f64>,
     /// Merit (largest relative residual or gap) of the best iterate.
     pub merit: f64,
     /// The best iterate's forces and cone multipliers, to warm-start the
@@ -376,7 +372,6 @@ pub(crate) fn solve(
         ray,
         iterations,
         converged,
-        delta: best.y.iter().map(|v| -v).collect(),
         merit: best.merit,
         warm: IpmWarm {
             f: best.f.clone(),

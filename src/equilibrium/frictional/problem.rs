@@ -195,6 +195,29 @@ pub(crate) struct Polished {
     pub compatible: bool,
 }
 
+impl Polished {
+    /// A step from a solver's forces without the polish's exactness (an
+    /// inexact step): the forces clamped into their cones, so that they are
+    /// admissible as listed; the caller takes the increment compatible with
+    /// them and `classes`.
+    pub fn unpolished(mut f: Vec<f64>, classes: Vec<Class>, mu: f64, residual: f64) -> Self {
+        for fc in f.chunks_mut(2) {
+            fc[0] = fc[0].max(0.0);
+            fc[1] = fc[1].clamp(-mu * fc[0], mu * fc[0]);
+        }
+        Polished {
+            f,
+            delta: Vec::new(),
+            classes,
+            rounds: 0,
+            converged: true,
+            settled: true,
+            residual,
+            compatible: false,
+        }
+    }
+}
+
 /// Relative size of the diagonal shift that keeps zero-energy modes factorable.
 const REL_SHIFT: f64 = 1e-12;
 /// A round counts as balanced at this multiple of its target: the

@@ -10,9 +10,11 @@ use super::problem::Problem;
 
 /// What Clarabel returned.
 pub(crate) enum QpOutcome {
-    /// Solved (possibly to reduced accuracy): the balance multipliers (the
-    /// scaled displacement increment), from which the polish classifies.
+    /// Solved (possibly to reduced accuracy): the scaled forces, and the
+    /// balance multipliers (the scaled displacement increment), from which
+    /// the polish classifies.
     Solved {
+        f: Vec<f64>,
         delta: Vec<f64>,
         iterations: u32,
         status: SolverStatus,
@@ -103,6 +105,7 @@ pub(crate) fn solve(p: &Problem) -> Result<QpOutcome, String> {
     let iterations = sol.iterations;
     Ok(match sol.status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => QpOutcome::Solved {
+            f: sol.x.clone(),
             delta: sol.z[..nd].to_vec(),
             iterations,
             status: sol.status,
