@@ -556,16 +556,21 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
 /// On this bimodal bed one light disk (40 um) sits on a light disk at 39
 /// degrees from the vertical and under the overhang of a heavy one (its
 /// other stage-1 support, whose contact pushes it down): it cannot stand at
-/// mu = tan 30 deg. The mechanism's work is ~1e-4 of the bed's weight
-/// (the disk weighs 2e-3 of the mean), too small for a test against the
-/// whole load, so the Farkas LP's direction is checked directly; the
-/// certificate names the falling disk apart from those that only roll.
+/// mu = tan 30 deg on its stage-1 contacts and near pairs within 1e-3 of the
+/// smallest radius. The mechanism's work is ~1e-4 of the bed's weight (the
+/// disk weighs 2e-3 of the mean), too small for a test against the whole
+/// load, so the Farkas LP's direction is checked directly; the certificate
+/// names the falling disk apart from those that only roll. With the near
+/// pairs up to 2e-2 it stands (on disks 515 and 516): since session 22 that
+/// retry's first step, where neither the interior point (merit 2.9e-6 after
+/// 60 iterations) nor the polish from Clarabel's classes settles, is taken
+/// inexact from Clarabel's forces. It used to run to ADMM's cap, and the bed
+/// was reported `infeasible`.
 #[test]
-fn a_light_disk_that_cannot_stand_is_certified_on_a_bimodal_bed() {
+fn a_light_disk_that_cannot_stand_on_its_near_contacts_is_certified_and_stands_a_little_farther() {
     let b = bernoulli_stage1_bed(16_490_336_266_968_443_936);
-    let eq = solve(&b, SolverKind::Admm);
-    let d = &eq.diagnostics;
-    assert_eq!(eq.status, Status::Infeasible, "{d:#}");
+    let eq = converges_and_verifies(&b);
+    let d = &eq.diagnostics["wider_near_pairs"]["certificate_at_near_gap"];
     assert_eq!(d["certificate_valid"], true, "{d:#}");
     assert_eq!(d["lp_confirmed"], true, "{d:#}");
     assert_eq!(d["falling_disks"], serde_json::json!([517]), "{d:#}");

@@ -1111,18 +1111,15 @@ impl<'a> Solve<'a> {
                     "linear_residual": pol.residual,
                 }));
                 if !pol.converged && !self.at_round_off_floor(&pol) {
-                    // With Clarabel as the solver, far from the final
-                    // geometry its forces make an inexact step, as the
-                    // interior point's do in the default route: on the
-                    // default 1e4-disk bed the polish from Clarabel's
-                    // classes of the first step did not settle in 30
-                    // rounds, and the solve ended there. (Where `admm`
-                    // calls Clarabel, the step goes on to ADMM instead;
-                    // the support tree declines.)
-                    if self.solver == SolverKind::Qp
-                        && !self.pure_forces
-                        && self.last_residual > INEXACT_ABOVE
-                    {
+                    // Far from the final geometry Clarabel's forces make
+                    // an inexact step, as the interior point's do: with
+                    // `qp` on the default 1e4-disk bed the polish from
+                    // Clarabel's classes of the first step did not settle
+                    // in 30 rounds, and the solve ended there; with `admm`
+                    // on two bernoulli Table-2 beds, where the interior
+                    // point did not converge either, the step went to
+                    // ADMM's cap. (The support tree declines instead.)
+                    if !self.pure_forces && self.last_residual > INEXACT_ABOVE {
                         let mut inexact = Polished::unpolished(f, classes, p.mu, 0.0);
                         let mut r = vec![0.0; 3 * p.op.n_disks];
                         inexact.residual = p.balance_residual(&inexact.f, &mut r);
