@@ -20,8 +20,9 @@ const REL_SHIFT: f64 = 1e-12;
 /// The shift of the iterations' matrices, larger: it also bounds the
 /// multipliers' (displacements') steps along near-mechanisms, where the
 /// matrix has eigenvalues far below it and the steps are otherwise
-/// arbitrary; an inexact re-linearisation step takes those multipliers as
-/// its increment. Measured on the 20 bernoulli beds of Table 2: with 1e-12
+/// arbitrary (an inexact re-linearisation step took those multipliers as
+/// its increment until the compatible increment replaced them, session 15).
+/// Measured on the 20 bernoulli beds of Table 2 then: with 1e-12
 /// the inexact steps rolled light floor disks by 0.24 r and 11 converged,
 /// with 1e-10 14 (the same statuses on 16 other beds of 2000-3000 disks and
 /// the 1e4 bed; 1e-8 stalls them).
