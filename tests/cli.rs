@@ -215,9 +215,9 @@ fn a_bed_stopped_before_equilibrium_names_its_worst_disks() {
 }
 
 /// A bed that cannot stand says so on the terminal, naming the disks that
-/// fall (here one light disk of a bimodal bed, tucked under a heavy disk's
-/// overhang on a single support 39 deg off vertical), and exits 3 with the
-/// bed written.
+/// fall (here one disk of a uniform Table-2 bed; the bimodal bed this test
+/// used until session 22 stands with the wider near pairs now), and exits 3
+/// with the bed written.
 #[test]
 fn an_infeasible_bed_names_its_falling_disks() {
     let dir = tempdir("infeasible-summary");
@@ -226,9 +226,9 @@ fn an_infeasible_bed_names_its_falling_disks() {
         &[
             "generate",
             "--dist",
-            "bernoulli",
+            "uniform",
             "--seed",
-            "16490336266968443936",
+            "8196980753821780235",
             "--no-timing",
             "--out",
             "b.json",
@@ -237,7 +237,7 @@ fn an_infeasible_bed_names_its_falling_disks() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert_eq!(o.status.code(), Some(3), "{out}");
     assert!(
-        out.contains("cannot stand at mu = 0.577") && out.contains("1 disk(s) fall (517)"),
+        out.contains("cannot stand at mu = 0.577") && out.contains("1 disk(s) fall (964)"),
         "{out}"
     );
     assert!(dir.join("b.json").exists());
