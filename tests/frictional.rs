@@ -562,8 +562,9 @@ fn infeasibility_found_after_the_bed_has_moved_is_a_failure_not_a_verdict_on_the
 /// load, so the Farkas LP's direction is checked directly; the certificate
 /// names the falling disk apart from those that only roll. With the near
 /// pairs up to 2e-2 it stands (on disks 515 and 516): since session 22 that
-/// retry's first step, where neither the interior point (merit 2.9e-6 after
-/// 60 iterations) nor the polish from Clarabel's classes settles, is taken
+/// retry's first step, where the interior point's iterate is too coarse for
+/// an inexact step (merit 1.3e-6 after 43 iterations, against 1e-7) and the
+/// polish settles neither from its classes nor from Clarabel's, is taken
 /// inexact from Clarabel's forces. It used to run to ADMM's cap, and the bed
 /// was reported `infeasible`.
 #[test]

@@ -1117,8 +1117,9 @@ impl<'a> Solve<'a> {
                     // Clarabel's classes of the first step did not settle
                     // in 30 rounds, and the solve ended there; with `admm`
                     // on two bernoulli Table-2 beds, where the interior
-                    // point did not converge either, the step went to
-                    // ADMM's cap. (The support tree declines instead.)
+                    // point's iterate was too coarse for an inexact step
+                    // (merit 1.3e-6 against 1e-7), the step went to ADMM's
+                    // cap. (The support tree declines instead.)
                     if !self.pure_forces && self.last_residual > INEXACT_ABOVE {
                         let mut inexact = Polished::unpolished(f, classes, p.mu, 0.0);
                         let mut r = vec![0.0; 3 * p.op.n_disks];
