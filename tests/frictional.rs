@@ -634,17 +634,23 @@ fn a_bimodal_bed_whose_inexact_steps_wandered_converges() {
     converges_and_verifies(&bernoulli_stage1_bed(3840741419012094145));
 }
 
-/// With Clarabel as the solver (`--solver qp`, the reference), far from
-/// the final geometry a step whose polish does not settle from Clarabel's
-/// classes is taken inexact, as the interior point's is by default. On the
-/// first of these bernoulli Table-2 beds the route ended in
-/// `numerical-failure` at the first such polish. The second cannot stand on
-/// its stage-1 contacts and near pairs (certified); its retry with the wider
-/// near pairs failed the same way, so the route reported `infeasible` where
-/// the default one converges. Both converge now (14 and 35 steps).
+/// With Clarabel as the solver (`--solver qp`, the reference), a step whose
+/// polish does not settle from Clarabel's classes is taken inexact, as the
+/// interior point's is by default: far from the final geometry always,
+/// nearer it up to five times a solve. On the first of these bernoulli
+/// Table-2 beds the route ended in `numerical-failure` at the first such
+/// polish. The second cannot stand on its stage-1 contacts and near pairs
+/// (certified); its retry with the wider near pairs failed the same way, so
+/// the route reported `infeasible` where the default one converges. The
+/// third failed nearer the end (residual 2.1e-5). All three converge now
+/// (14, 35 and 23 steps).
 #[test]
 fn the_clarabel_route_takes_an_inexact_step_where_its_polish_does_not_settle() {
-    for seed in [15040563541741120241, 128728123335686875] {
+    for seed in [
+        15040563541741120241,
+        128728123335686875,
+        8196980753821780235,
+    ] {
         let b = bernoulli_stage1_bed(seed);
         let eq = solve(&b, SolverKind::Qp);
         assert_eq!(

@@ -1119,8 +1119,20 @@ impl<'a> Solve<'a> {
                     // on two bernoulli Table-2 beds, where the interior
                     // point's iterate was too coarse for an inexact step
                     // (merit 1.3e-6 against 1e-7), the step went to ADMM's
-                    // cap. (The support tree declines instead.)
-                    if !self.pure_forces && self.last_residual > INEXACT_ABOVE {
+                    // cap. (The support tree declines instead.) Nearer the
+                    // end, with `qp`, where nothing else is left, up to
+                    // [`MAX_INEXACT_FALLBACKS`] such steps a solve, as the
+                    // interior point's stand in for ADMM: on two bernoulli
+                    // Table-2 beds a polish did not settle nearer the end
+                    // (at residual 2.1e-5 on seed 8196980753821780235),
+                    // and the solve ended there.
+                    let far = self.last_residual > INEXACT_ABOVE;
+                    let fallback =
+                        self.solver == SolverKind::Qp && self.fallbacks < MAX_INEXACT_FALLBACKS;
+                    if !self.pure_forces && (far || fallback) {
+                        if !far {
+                            self.fallbacks += 1;
+                        }
                         let mut inexact = Polished::unpolished(f, classes, p.mu, 0.0);
                         let mut r = vec![0.0; 3 * p.op.n_disks];
                         inexact.residual = p.balance_residual(&inexact.f, &mut r);
