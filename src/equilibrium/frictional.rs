@@ -146,10 +146,11 @@ const WIDE_NEAR_GAP: f64 = 2e-2;
 /// took 36 steps instead of 64, a 1e4-disk bed 107 instead of 167; with the
 /// back-off of [`NONASSOCIATED_RETRY`] they took more (59, 117) cheaper ones,
 /// before the Anderson mixing cut those to 32 and 74-82. From 1e-5 rather
-/// than 1e-4 (session 22), over 160 survey beds: the same statuses, 60 706
-/// GMRES iterations against 83 387 (the tries between the two converged 6
-/// times in 87) and 2090 steps against 2074; the default 3000-disk bed in
-/// 2.44-2.48 s against 2.69-2.85 s.
+/// than 1e-4 (surveyed in session 21, landed in session 22), over 160
+/// survey beds: the same statuses, 60 706 GMRES iterations against 83 387
+/// (the tries between the two converged 6 times in 87) and 2090 steps
+/// against 2074; the default 3000-disk bed in 2.44-2.48 s against
+/// 2.69-2.85 s (session 21), 2.49-2.54 s against 2.63-2.95 s (session 22).
 const NONASSOCIATED_BELOW: f64 = 1e-5;
 /// After a failed non-associated try, the factor by which the residual must
 /// fall before the next. Measured against 0.3 (with session 20's retry of a
@@ -175,7 +176,10 @@ const MISMATCH_TOL: f64 = 0.25;
 /// accuracy floor (its merit is relative to the mean weight, the residual
 /// to each disk's own): on the bernoulli 5000-disk bed of seed 4 the wider
 /// near pairs' retry crept at ~1e-6 to the 200-step cap, each step with a
-/// Clarabel solve, 493 s against ADMM's 50 s to the same verdict.
+/// Clarabel solve, 493 s against ADMM's 50 s to the same verdict. With
+/// `qp` it also caps the inexact steps Clarabel's forces take nearer the
+/// end (the same count, not tuned for them: the Table-2 beds that needed
+/// them converged with it).
 const MAX_INEXACT_FALLBACKS: usize = 5;
 /// Relative accuracy of the interior-point solve (the polish makes it exact).
 const IPM_EPS: f64 = 1e-9;
